@@ -160,13 +160,12 @@ def _with_solver(config, solver):
 
 def method_leaf_update(config, solver):
     """`FollowerMpc`'s own periodic update through a Drake context (the simulator's path)."""
-    from systems.mpc import STATE_SIZE, FollowerMpc
+    from systems.mpc import FollowerMpc
 
     mpc = FollowerMpc(_with_solver(config, solver))
     context = mpc.CreateDefaultContext()
     ports = [mpc.GetInputPort(n) for n in ("predicted_target", "current_target", "robot_pose", "robot_velocity")]
     t0 = config.sim.control_start_s + 1.0
-    state = np.zeros(context.get_discrete_state(0).size())  # STATE_SIZE + the fallback plan
     k = [0]
 
     def prepare(inputs):
@@ -175,8 +174,9 @@ def method_leaf_update(config, solver):
         ports[1].FixValue(context, target[:3])
         ports[2].FixValue(context, pose)
         ports[3].FixValue(context, velocity)
-        state[0:3], state[3:6] = u1, u2
-        context.SetDiscreteState(0, state)
+        # The recorded velocity is v_{r,k} as the controller saw it: at the acceleration level
+        # its own integrated reference (memory state), replayed with the commands.
+        mpc.set_history(context, u1, u2, velocity)
         k[0] += 1
         context.SetTime(t0 + k[0] * config.controller.dt)
 
@@ -184,8 +184,8 @@ def method_leaf_update(config, solver):
         return mpc.EvalUniquePeriodicDiscreteUpdate(context)
 
     def result(values):
-        x = values.get_vector(0).value()
-        return np.array(x[0:3]), None, float(x[8])
+        # Discrete groups of FollowerMpc: 0 the command, 1 solver_status (iterations at 2).
+        return np.array(values.get_vector(0).value()), None, float(values.get_vector(1).value()[2])
 
     return prepare, run, result
 
@@ -399,9 +399,10 @@ def closed_loop_table(durations=(30.0, 60.0, 120.0), Ns=DEFAULT_NS, solvers=("os
 # OSQP settings evidence.
 
 # Variants of the persistent path: "settings" override OSQP_SETTINGS, "first_eps" the
-# two-stage tolerance (None: one stage), "warm" the warm start, "free_check" the
-# unconstrained check before OSQP (FollowerMpc._solve, with its Clarabel retry).
-_CHOSEN = {"first_eps": 1e-3, "free_check": True}
+# tolerance ladder (None: one stage; one eps: two stages; a sequence: the ladder), "warm" the
+# warm start, "free_check" the unconstrained check before OSQP (FollowerMpc._solve, with its
+# Clarabel retry), "cost_scale" the program's COST_SCALE (default: the module's).
+_CHOSEN = {"first_eps": (1e-3, 1e-4, 1e-5), "free_check": True}
 SETTINGS_VARIANTS = {
     "one stage eps 1e-6, OSQP's warm start": {"warm": "previous"},
     "one stage eps 1e-6, cold": {"warm": "cold"},
@@ -412,24 +413,40 @@ SETTINGS_VARIANTS = {
     "one stage eps 1e-6, polishing off": {"settings": {"polishing": 0}},
     "one stage eps 1e-4 (polish)": {"settings": {"eps_abs": 1e-4, "eps_rel": 1e-4}},
     "one stage eps 1e-3 (polish)": {"settings": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
-    "two stage 1e-4 -> 1e-6": {"first_eps": 1e-4, "free_check": True},
-    "two stage 1e-3 -> 1e-6 (chosen)": dict(_CHOSEN),
+    "two stage 1e-3 -> 1e-6 (session 1)": {"first_eps": 1e-3, "free_check": True},
+    "ladder 1e-3,1e-4,1e-5 -> 1e-6 (chosen)": dict(_CHOSEN),
+    "ladder, half decades": dict(_CHOSEN, first_eps=(1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6)),
+    "  chosen, cost scale 100": dict(_CHOSEN, cost_scale=100.0),
+    "  chosen, cost scale 1e4": dict(_CHOSEN, cost_scale=1e4),
     "  chosen, rho 0.1": dict(_CHOSEN, settings={"rho": 0.1}),
     "  chosen, rho 10": dict(_CHOSEN, settings={"rho": 10.0}),
-    "  chosen, sigma 1e-4": dict(_CHOSEN, settings={"sigma": 1e-4}),
     "  chosen, alpha 1.8": dict(_CHOSEN, settings={"alpha": 1.8}),
     "  chosen, scaling 0 (no Ruiz)": dict(_CHOSEN, settings={"scaling": 0}),
-    "  chosen, scaling 25": dict(_CHOSEN, settings={"scaling": 25}),
     "  chosen, check_termination 10": dict(_CHOSEN, settings={"check_termination": 10}),
     "  chosen, adaptive_rho_interval 25": dict(_CHOSEN, settings={"adaptive_rho_interval": 25}),
-    "two stage 1e-3 -> 1e-8": dict(_CHOSEN, settings={"eps_abs": 1e-8, "eps_rel": 1e-8}),
+    "  chosen, check_dualgap off": dict(_CHOSEN, settings={"check_dualgap": 0}),
+    "ladder -> 1e-8": dict(_CHOSEN, settings={"eps_abs": 1e-8, "eps_rel": 1e-8}),
 }
+
+
+def _with_cost_scale(config, cost_scale=None):
+    """A FollowerMpc of `config` built with another COST_SCALE (None: the module's)."""
+    import systems.mpc as mpc_module
+
+    if cost_scale is None:
+        return mpc_module.FollowerMpc(config)
+    saved = mpc_module.COST_SCALE
+    mpc_module.COST_SCALE = float(cost_scale)
+    try:
+        return mpc_module.FollowerMpc(config)
+    finally:
+        mpc_module.COST_SCALE = saved
 
 
 def settings_table(kinds=FORMULATIONS, N=10, steps=800, variants=None, out=print):
     """Iterations, accuracy against Clarabel and time of OSQP settings variants, persistent
     workspace (FollowerMpc's `_PersistentOsqp`, shifted warm start unless said otherwise)."""
-    from systems.mpc import OSQP_SETTINGS, FollowerMpc, _PersistentOsqp
+    from systems.mpc import OSQP_SETTINGS, _PersistentOsqp
 
     variants = variants or SETTINGS_VARIANTS
     header = (f"{'formulation':<13}{'variant':<40}{'p50 ms':>8}{'p99 ms':>8}{'it p50':>7}{'it p99':>7}"
@@ -446,7 +463,7 @@ def settings_table(kinds=FORMULATIONS, N=10, steps=800, variants=None, out=print
         for name, spec in variants.items():
             settings = dict(OSQP_SETTINGS)
             settings.update(spec.get("settings", {}))
-            mpc = FollowerMpc(config)
+            mpc = _with_cost_scale(config, spec.get("cost_scale"))
             mpc._persistent = _PersistentOsqp.from_program(mpc._prog, mpc._u, mpc._N, settings,
                                                            spec.get("first_eps"))
             mpc._persistent.shift = spec.get("warm", "shifted")
@@ -476,6 +493,86 @@ def settings_table(kinds=FORMULATIONS, N=10, steps=800, variants=None, out=print
 
 
 # ---------------------------------------------------------------------------------------
+# Where a closed-loop period goes.
+
+# (module, class, method) of the Python callbacks the simulator runs each period.
+LOOP_CALLBACKS = (
+    ("systems.mpc", "FollowerMpc", "_update"),
+    ("systems.mpc", "_PersistentOsqp", "solve"),
+    ("systems.estimator", "DancerEstimator", "_update"),
+    ("systems.lrf", "LrfSensor", "_sample_discrete"),
+    ("systems.omnibase", "Omnibase", "DoCalcTimeDerivatives"),
+    ("systems.omnibase", "Omnibase", "_calc_pose"),
+    ("systems.omnibase", "Omnibase", "_calc_velocity"),
+)
+
+
+def loop_block_table(duration_s: float = 60.0, scenario: str = "sim-velocity", repeats: int = 2,
+                     out=print):
+    """Wall time per control period of each block's Python callback in a closed loop, and the
+    rest (Drake's stepping, integrator, port evaluation, logging, the leader's outputs).
+
+    Each callback is timed with `time.perf_counter` around it (a wrapper installed on the
+    class for the run, ~0.3 us each); "whole period" is the run's wall time over its periods,
+    the best of `repeats` runs. _PersistentOsqp.solve is part of FollowerMpc._update.
+    """
+    import functools
+    import importlib
+
+    from diagrams.scenario import load_scenario
+    from diagrams.simulate import simulate
+
+    config = load_scenario(scenario, [f"sim.duration_s={duration_s}"])
+    periods = duration_s / config.controller.dt
+    best = None
+    for _ in range(repeats):
+        spent = {}
+        calls = {}
+        saved = []
+        for module, cls_name, method in LOOP_CALLBACKS:
+            cls = getattr(importlib.import_module(module), cls_name, None)
+            if cls is None or not hasattr(cls, method):
+                continue
+            original = getattr(cls, method)
+            key = f"{cls_name}.{method}"
+
+            def timed(*a, _f=original, _k=key, **k):
+                t0 = time.perf_counter()
+                try:
+                    return _f(*a, **k)
+                finally:
+                    spent[_k] = spent.get(_k, 0.0) + time.perf_counter() - t0
+                    calls[_k] = calls.get(_k, 0) + 1
+
+            setattr(cls, method, functools.wraps(original)(timed))
+            saved.append((cls, method, original))
+        try:
+            _, metrics, stats = simulate(scenario=config)
+        finally:
+            for cls, method, original in saved:
+                setattr(cls, method, original)
+        if best is None or stats["wall_time_s"] < best[0]:
+            best = (stats["wall_time_s"], spent, calls, metrics)
+    wall, spent, calls, metrics = best
+    header = f"{'block callback':<36}{'us / period':>12}{'calls / period':>16}{'share':>8}"
+    out(f"{scenario}, {duration_s:.0f} s, {periods:.0f} control periods; best of {repeats} runs")
+    out(header)
+    out("-" * len(header))
+    per = 1e6 / periods
+    outside = wall
+    for key in sorted(spent, key=lambda k: -spent[k]):
+        if key != "_PersistentOsqp.solve":
+            outside -= spent[key]
+        name = ("  of which OSQP solve" if key == "_PersistentOsqp.solve" else key)
+        out(f"{name:<36}{spent[key] * per:>12.1f}{calls[key] / periods:>16.2f}{spent[key] / wall:>8.0%}")
+    out(f"{'rest (Drake, leader, logger)':<36}{outside * per:>12.1f}{'':>16}{outside / wall:>8.0%}")
+    out(f"{'whole period':<36}{wall * per:>12.1f}{'':>16}{1:>8.0%}")
+    out(f"realtime_factor {duration_s / wall:.2f} (with the timers; metrics.json's own: "
+        f"{metrics['realtime_factor']:.2f})")
+    return dict(wall=wall, spent=spent, calls=calls, periods=periods)
+
+
+# ---------------------------------------------------------------------------------------
 
 def main(argv=None) -> int:
     """Entry point of `pbdr bench` / benchmarks/bench_mpc.py: prints the machine and the tables."""
@@ -490,6 +587,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-loop", action="store_true", help="skip the closed-loop table")
     ap.add_argument("--no-step", action="store_true", help="skip the per-step table")
     ap.add_argument("--settings", action="store_true", help="also the OSQP settings evidence table")
+    ap.add_argument("--blocks", action="store_true",
+                    help="also where a closed-loop period goes: each block's callback, 60 s sim-velocity")
     args = ap.parse_args(argv)
     Ns, steps = (args.N, args.steps) if not args.quick else ([10], 300)
     with_cvxpy = not args.no_cvxpy
@@ -509,6 +608,10 @@ def main(argv=None) -> int:
     if args.settings:
         print("OSQP settings (persistent workspace, N = 10)")
         settings_table(steps=steps)
+    if args.blocks:
+        print("Cost of a control period by block")
+        loop_block_table(duration_s=10.0 if args.quick else 60.0)
+        print()
     if not args.no_loop:
         print("Closed loop, sim-velocity (diagrams.simulate.simulate)")
         if args.quick:

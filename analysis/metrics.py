@@ -47,6 +47,12 @@ def time_to_threshold(t, err, threshold: float, t0: float):
     return float(t[last + 1] - t0)
 
 
+def first_time_below(t, err, threshold: float, t0: float):
+    """First time from t0 at which err is below threshold, or None if never."""
+    below = np.nonzero(err < threshold)[0]
+    return float(t[below[0]] - t0) if below.size else None
+
+
 def command_derivatives(commands, dt: float):
     """First and second finite differences of the applied commands, divided by dt and dt^2."""
     d1 = np.diff(commands, axis=0) / dt
@@ -128,6 +134,8 @@ def compute_metrics(log, config, wall_time_s: float) -> dict:
     t0 = config.sim.control_start_s
     t, pos_err, ang_err = tracking_errors(log, t0)
     ttc = time_to_threshold(t, pos_err, 0.01, t0)
+    first_below = first_time_below(t, pos_err, 0.01, t0)
+    late = t >= t0 + 2.0 - 1e-9
     if ttc is not None:
         settled = pos_err[t >= t0 + ttc - 1e-9]
         rms_settled = float(np.sqrt(np.mean(settled**2))) if settled.size else None
@@ -155,6 +163,13 @@ def compute_metrics(log, config, wall_time_s: float) -> dict:
         "ang_err_max_deg": float(np.degrees(np.max(ang_err))),
         "time_to_1cm_s": ttc,
         "pos_err_rms_settled_m": rms_settled,
+        # The paper's "less than 1 cm in about 2 s, then keeping it down" (Sect. V-A), read
+        # without time_to_1cm_s's sensitivity to one late excursion: when the error first
+        # falls below 1 cm, and the share of samples at or above 1 cm and the largest error
+        # from 2 s after the control start on.
+        "first_below_1cm_s": first_below,
+        "share_above_1cm_after_2s": (float(np.mean(pos_err[late] >= 0.01)) if late.any() else None),
+        "pos_err_max_after_2s_m": (float(np.max(pos_err[late])) if late.any() else None),
         # RMS from 2 s after the control start on: comparable across followers that never
         # stay below 1 cm (for which pos_err_rms_settled_m is null).
         "pos_err_rms_after_2s_m": float(np.sqrt(np.mean(pos_err[t >= t0 + 2.0 - 1e-9] ** 2)))

@@ -3,7 +3,9 @@
 No math here: the blocks come from `systems/`, each added by its own `add_*` helper, and
 every signal is logged at the control period: all of them through one Multiplexer into one
 VectorLogSink (one publish event per period instead of one per signal; `log_slices` says
-which rows of the sink are which signal).
+which rows of the sink are which signal). The leader's signals are logged from its `sample`
+port (all its outputs concatenated, `systems.leader.PORT_SLICES`): one output callback per
+period instead of one per signal.
 """
 
 import dataclasses
@@ -14,7 +16,7 @@ from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSi
 
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import add_estimator
-from systems.leader import add_leader
+from systems.leader import PORT_SLICES, WaltzLeader, add_leader
 from systems.lrf import add_sensor
 from systems.mpc import add_controller
 from systems.omnibase import add_omnibase
@@ -95,19 +97,25 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         signals["lrf_scan"] = ("sensor", "scan")
     log_slices = {}
     if log:
-        ports = [blocks[block].GetOutputPort(port) for block, port in signals.values()]
-        sizes = [p.size() for p in ports]
-        mux = builder.AddSystem(Multiplexer(sizes))
+        ports, start, sample_start = [], 0, None
+        for log_name, (block, port) in signals.items():
+            if block == "leader" and isinstance(leader, WaltzLeader):
+                if sample_start is None:  # the leader's `sample` port, once, for all its signals
+                    ports.append(leader.GetOutputPort("sample"))
+                    sample_start, start = start, start + ports[-1].size()
+                rows = PORT_SLICES[port]
+                log_slices[log_name] = slice(sample_start + rows.start, sample_start + rows.stop)
+            else:
+                ports.append(blocks[block].GetOutputPort(port))
+                log_slices[log_name] = slice(start, start + ports[-1].size())
+                start += ports[-1].size()
+        mux = builder.AddSystem(Multiplexer([p.size() for p in ports]))
         mux.set_name("log_signals")
         for i, p in enumerate(ports):
             connect(p, mux.get_input_port(i))
         logger = LogVectorOutput(mux.get_output_port(0), builder, config.controller.dt)
         logger.set_name("log_all")
-        start = 0
-        for log_name, size in zip(signals, sizes):
-            loggers[log_name] = logger
-            log_slices[log_name] = slice(start, start + size)
-            start += size
+        loggers = {log_name: logger for log_name in signals}
     diagram = builder.Build()
     diagram.set_name("FollowDiagram")
     return diagram, FollowHandles(loggers=loggers, log_slices=log_slices, **blocks)

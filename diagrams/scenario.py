@@ -311,7 +311,13 @@ class SimConfig:
     control_start_s: float = 1.0
     seed: int = 0
     # Drake's integrator settings (ApplySimulatorConfig). The base is the only continuous
-    # block and its inputs are piecewise constant, so RK3 with error control is exact enough.
+    # block and its command is constant between the controller's events (every step ends at
+    # one), so an ideal base (robot.servo_lag_s 0) is integrated exactly, to rounding, by a
+    # fixed-step scheme of high enough order: explicit Euler for velocity commands (pose' =
+    # u), RK2 for acceleration commands (pose'' = u); the sim-* scenario files choose those.
+    # With a servo lag no fixed-step scheme is exact: RK3 with error control, the default.
+    # `diagrams.simulate.simulator_config` applies this setting only where it is exact or
+    # error-controlled (e.g. sim-velocity run with controller.kind acceleration gets RK2).
     simulator: SimulatorConfig = dataclasses.field(
         default_factory=lambda: SimulatorConfig(
             integration_scheme="runge_kutta3", max_step_size=0.01, accuracy=1e-4, use_error_control=True

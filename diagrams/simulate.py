@@ -15,13 +15,25 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
 from analysis.metrics import compute_metrics
 from analysis.run_folder import provenance, write_json
 from diagrams.follow import build_follow_diagram
-from diagrams.scenario import ScenarioConfig, dump_scenario
+from diagrams.scenario import ScenarioConfig, SimConfig, dump_scenario
+from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND, command_kind_of_controller
+
+# Fixed-step schemes that integrate an ideal base (robot.servo_lag_s 0) exactly, to rounding,
+# by its command kind. Every step ends at an event and the command changes only at the
+# controller's events, so within a step the command u is constant: pose' = u is integrated
+# exactly by any of these, pose'' = u (v' = u) by a scheme exact on quadratics in t (RK2,
+# Heun: pose += h v + h^2 u / 2, v += h u). A lagged base (v' = (u - v) / tau) has no exact
+# fixed-step scheme. tests/test_integration_exactness.py checks both.
+EXACT_FIXED_STEP_SCHEMES = {
+    VELOCITY_COMMAND: ("explicit_euler", "runge_kutta2", "runge_kutta3", "runge_kutta5"),
+    ACCELERATION_COMMAND: ("runge_kutta2", "runge_kutta3", "runge_kutta5"),
+}
 
 
 def _progress_monitor(duration_s: float):
@@ -40,6 +52,28 @@ def _progress_monitor(duration_s: float):
         return EventStatus.Succeeded()
 
     return monitor, bar
+
+
+def simulator_config(scenario: ScenarioConfig) -> SimulatorConfig:
+    """The integrator settings a run of `scenario` applies.
+
+    sim.simulator if it is error-controlled, or a fixed-step scheme that is exact for the
+    scenario's base (EXACT_FIXED_STEP_SCHEMES: ideal base only). Otherwise (the file's
+    fixed-step choice does not fit the base an override made) the exact fixed-step RK2 for
+    an ideal base, the error-controlled default of `SimConfig` for a lagged one.
+    """
+    chosen = scenario.sim.simulator
+    if chosen.use_error_control:
+        return chosen
+    kind = command_kind_of_controller(scenario.controller.kind)
+    if scenario.robot.servo_lag_s > 0.0:
+        return SimConfig().simulator
+    if chosen.integration_scheme in EXACT_FIXED_STEP_SCHEMES[kind]:
+        return chosen
+    return SimulatorConfig(integration_scheme="runge_kutta2", max_step_size=chosen.max_step_size,
+                           accuracy=chosen.accuracy, use_error_control=False,
+                           target_realtime_rate=chosen.target_realtime_rate,
+                           publish_every_time_step=chosen.publish_every_time_step)
 
 
 def collect_log(handles, context) -> dict:
@@ -77,7 +111,8 @@ def simulate(*, scenario: ScenarioConfig, quiet: bool = True):
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(scenario.sim.seed))
-    ApplySimulatorConfig(scenario.sim.simulator, simulator)
+    config = simulator_config(scenario)
+    ApplySimulatorConfig(config, simulator)
     duration = scenario.sim.duration_s
     bar = None
     if not quiet and sys.stderr.isatty() and duration > 3.0:
@@ -96,6 +131,8 @@ def simulate(*, scenario: ScenarioConfig, quiet: bool = True):
         "num_discrete_updates": int(simulator.get_num_discrete_updates()),
         "num_publishes": int(simulator.get_num_publishes()),
         "wall_time_s": wall,
+        "integration_scheme": config.integration_scheme,
+        "use_error_control": bool(config.use_error_control),
     }
     return log, metrics, stats
 

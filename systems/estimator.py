@@ -49,41 +49,47 @@ Latency (`estimator.compensate_latency`, default off, see its comment): the cont
 The CoM of the model is identified with the measured waist on the floor plane (what the
 robot's sensor sees; the paper's LRF measures the waist).
 
-All numeric state of the core lives in one flat float vector (`EstimatorCore.state_vector`)
+All numeric state of the core is packed into one flat float vector (`EstimatorCore.state_vector`)
 so that the Drake block keeps it in discrete state (copies of a vector, no Python objects
-in the context); the core's arrays are views of that vector and nothing is allocated per
-step beyond numpy temporaries of 6x6 size.
+in the context). Between packings the core and its components step the state as Python
+floats (a few numbers each: plain float arithmetic costs a fraction of numpy calls on 2-6
+element arrays); only the EKF's 6x6 covariance is numpy, updated in place in the vector.
+tests/test_estimator_equivalence.py checks this code against matrix-form references.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from diagrams.scenario import ScenarioConfig
 from systems import faults, lipm
 from systems.lipm import TH, THD, XD, YD, DancerParams, X, Y
-from systems.phase import LEFT, FilteredDifferentiator, KalmanDifferentiator, PhaseDetector, PolynomialDifferentiator
+from systems.phase import (LEFT, FilteredDifferentiator, KalmanDifferentiator, PhaseDetector, PolynomialDifferentiator,
+                           as_floats)
 
 # Stages of the waist's filtered differentiation (systems.phase.FilteredDifferentiator).
 WAIST_DIFF_ORDER = 2
 PREDICTORS = ("paper", "phase_aware")
 # Model-based compensation of the differentiator's lag in the velocity pseudo-measurements.
 LAG_COMPENSATION = False
-_POS = (X, Y, TH)
-_VEL = (XD, YD, THD)
 
 try:  # the LAPACK gufunc behind np.linalg.solve, without its per-call wrapper (same result)
     from numpy.linalg import _umath_linalg
 
-    def _solve(a, b):
-        return _umath_linalg.solve(a, b, signature="dd->d")
+    def _solve(a, b, out):
+        return _umath_linalg.solve(a, b, signature="dd->d", out=out)
 
-    _solve(np.eye(2), np.eye(2))
+    _solve(np.eye(2), np.eye(2), np.empty((2, 2)))
 except Exception:  # pragma: no cover - another numpy layout
-    _solve = np.linalg.solve
+
+    def _solve(a, b, out):
+        out[...] = np.linalg.solve(a, b)
+        return out
 
 
 def _unwrap_near(angle: float, reference: float) -> float:
@@ -106,13 +112,43 @@ def std_to_si(std6) -> np.ndarray:
     return s
 
 
+class _FloatWriter:
+    """`write(*values)` writes floats into a slice of a C-contiguous float64 array with
+    struct.pack_into on the array's buffer: a few times faster than numpy's conversion of a
+    Python list (`array[slice] = values`), with the same result. The count must match."""
+
+    def __init__(self, array: np.ndarray, sl: slice):
+        if not (array.dtype == np.float64 and array.flags.c_contiguous):
+            raise ValueError("need a C-contiguous float64 array")
+        self._array, self._start, self._count = array, sl.start, sl.stop - sl.start
+        self._bind()
+
+    def _bind(self) -> None:
+        self.write = functools.partial(struct.Struct(f"{self._count}d").pack_into,
+                                       memoryview(self._array).cast("B"), 8 * self._start)
+
+    def __getstate__(self):  # a memoryview cannot be pickled: bound again on loading
+        return {k: v for k, v in self.__dict__.items() if k != "write"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._bind()
+
+
+def _contiguous(P: np.ndarray) -> np.ndarray:
+    """P itself if it is a C-contiguous float64 array (what ndarray.dot(out=) needs), else a copy."""
+    return P if P.dtype == np.float64 and P.flags.c_contiguous else np.ascontiguousarray(P, dtype=float)
+
+
 # ---------------------------------------------------------------------------------------
 # Pure functions.
 
 
 class LipmEkf:
     """EKF time and measurement updates on model (4), H = I. Buffers preallocated; x and P
-    are updated in place.
+    are updated in place. `predict_floats` / `update_floats` are the same updates for a
+    state given as a list of floats (what `EstimatorCore` keeps) and P a C-contiguous float64
+    (6, 6) array, updated in place. Q and R are fixed at construction.
 
     Args:
         params: dancer model.
@@ -131,29 +167,64 @@ class LipmEkf:
         self._I = np.eye(6)
         self._tmp = np.empty((6, 6))
         self.innovation = np.zeros(6)
+        self._write_innovation = _FloatWriter(self.innovation, slice(0, 6))
         self.S = np.zeros((6, 6))
+        # Joseph form as one product: P <- W D W^T with W = [I - K, K] (stored transposed,
+        # Wt = [(I - K)^T; K^T], K^T = S^-1 P) and D = diag(P, R)
+        self._Wt = np.zeros((12, 6))
+        self._D = np.zeros((12, 12))
+        self._D[6:, 6:] = self.R
+        self._WD = np.empty((6, 12))
         self._step = None  # lipm.AffineStep for self.dt, made on first use
+        self._write_A = None  # writes the heading rows of A (the others are A_d(0)'s)
 
-    def predict(self, x, P, p_s) -> None:
-        """x <- A_d(p_s) x + B_d(p_s) p_s; P <- A_d P A_d^T + Q (x in the CoP frame)."""
-        x_s, y_s = float(p_s[0]), float(p_s[1])
+    def _affine_step(self) -> lipm.AffineStep:
         step = self._step
         if step is None or step.dt != self.dt:
             step = self._step = lipm.affine_step(self.dt, self.params)
-        step.matrix_into(x_s, y_s, self.A)
-        x[:] = step.advance(x.tolist(), x_s, y_s)
-        np.matmul(self.A, P, out=self._tmp)
-        np.matmul(self._tmp, self.A.T, out=P)
+            self.A[:] = step.A0
+            self._write_A = _FloatWriter(self.A, slice(6 * TH, 6 * THD + 6))
+        return step
+
+    def predict(self, x, P, p_s) -> None:
+        """x <- A_d(p_s) x + B_d(p_s) p_s; P <- A_d P A_d^T + Q (x in the CoP frame)."""
+        work = _contiguous(P)
+        x[:] = self.predict_floats(np.asarray(x, dtype=float).tolist(), work, float(p_s[0]), float(p_s[1]))
+        if work is not P:
+            P[:] = work
+
+    def predict_floats(self, x, P, x_s: float, y_s: float) -> tuple:
+        """`predict` for x a 6-sequence of floats and p_s = (x_s, y_s); returns the new x."""
+        step = self._affine_step()
+        # A_d(p_s): the entries of lipm.AffineStep.matrix_into, only the heading rows depend on p_s
+        a2, a3, a4 = step.a2, step.a3, step.a4
+        self._write_A.write(a2 * y_s, a3 * y_s, -a2 * x_s, -a3 * x_s, 1.0, step.dt,
+                            a4 * y_s, a2 * y_s, -a4 * x_s, -a2 * x_s, 0.0, 1.0)
+        A = self.A
+        A.dot(P, out=self._tmp)  # ndarray.dot: the same BLAS product as matmul, less overhead
+        self._tmp.dot(A.T, out=P)
         P += self.Q
+        return step.advance(x, x_s, y_s)
 
     def update(self, x, P, z) -> None:
         """Measurement update with z = x + v, v ~ N(0, R) (Joseph form)."""
-        np.subtract(z, x, out=self.innovation)
+        work = _contiguous(P)
+        x[:] = self.update_floats(np.asarray(x, dtype=float).tolist(), work, [float(v) for v in z])
+        if work is not P:
+            P[:] = work
+
+    def update_floats(self, x, P, z) -> list:
+        """`update` for x and z 6-sequences of floats; returns the new x."""
+        self._write_innovation.write(*[zi - xi for zi, xi in zip(z, x)])
         np.add(P, self.R, out=self.S)
-        K = _solve(self.S, P).T  # P S^-1 (P and S symmetric)
-        x += K @ self.innovation
-        np.subtract(self._I, K, out=self._tmp)
-        P[:] = self._tmp @ P @ self._tmp.T + K @ self.R @ K.T
+        Wt = self._Wt
+        Kt = _solve(self.S, P, Wt[6:])  # K^T = S^-1 P (P and S symmetric)
+        np.subtract(self._I, Kt, out=Wt[:6])
+        dx = self.innovation.dot(Kt).tolist()  # K innovation
+        self._D[:6, :6] = P
+        Wt.T.dot(self._D, out=self._WD)
+        self._WD.dot(Wt, out=P)  # (I - K) P (I - K)^T + K R K^T
+        return [xi + di for xi, di in zip(x, dx)]
 
 
 def predict_single_support(x_cop, cop_xy, swing_cop, swing_velocity, dt, n, params, out_world,
@@ -174,19 +245,22 @@ def predict_single_support(x_cop, cop_xy, swing_cop, swing_velocity, dt, n, para
     """
     # (4) as its affine pieces in p_s (lipm.AffineStep), stepped in float arithmetic; A, B
     # are kept in the signature for callers that pass buffers.
-    step = lipm.affine_step(dt, params)
-    step.rollout_into(x_cop, float(swing_cop[0]), float(swing_cop[1]), float(swing_velocity[0]),
-                      float(swing_velocity[1]), n, out_world, float(cop_xy[0]), float(cop_xy[1]))
+    rows = []
+    single_support_rows(lipm.affine_step(dt, params), [float(v) for v in x_cop], float(swing_cop[0]),
+                        float(swing_cop[1]), float(swing_velocity[0]), float(swing_velocity[1]), n,
+                        float(cop_xy[0]), float(cop_xy[1]), rows, [], 0.0)
+    if n:
+        out_world[:n] = np.reshape(rows, (n, 6))
     return out_world
 
 
 def predict_constant_velocity(pose, velocity, dt, n, out_world):
     """DSP predictor (and the constant-velocity baseline): pose + velocity * j dt, j = 1..n,
     written as model states (x, xdot, y, ydot, theta, thetadot) in W into out_world (n, 6)."""
-    j = np.arange(1, n + 1) * dt
-    for k, (ip, iv) in enumerate(zip(_POS, _VEL)):
-        out_world[:n, ip] = pose[k] + velocity[k] * j
-        out_world[:n, iv] = velocity[k]
+    rows = []
+    constant_velocity_rows([float(v) for v in pose[:3]], [float(v) for v in velocity[:3]], dt, n, rows, [], 0.0)
+    if n:
+        out_world[:n] = np.reshape(rows, (n, 6))
     return out_world
 
 
@@ -197,6 +271,55 @@ def states_to_targets(states_world, d, out):
     out[:, 1] = states_world[:, Y] + d * np.sin(th)
     out[:, 2] = th
     return out
+
+
+# Float-arithmetic forms of the predictors (a state is 6 floats; n states are a flat list of
+# 6 n, their tracked frames one of 3 n): a rollout of 6 numbers per step costs less in Python
+# floats than in numpy calls.
+
+
+def single_support_rows(step, x_cop, x_s, y_s, v_x, v_y, n, cop_x, cop_y, rows, targets, d) -> None:
+    """`predict_single_support` on floats: appends the n predicted states in W to `rows` and
+    their tracked frames (`states_to_targets`) to `targets`.
+
+    Args:
+        step: `lipm.affine_step(dt, params)`, model (4) for the step dt.
+        x_cop: the current state (6 floats), CoP frame.
+        x_s, y_s, v_x, v_y: the swing foot now (CoP frame) and its velocity.
+        n: steps.
+        cop_x, cop_y: the CoP in W.
+        rows, targets: lists extended with 6 n and 3 n floats.
+        d: the tracked frame's distance ahead of the waist.
+    """
+    # lipm.AffineStep.advance written out (the same arithmetic, without a call per step)
+    c, cs, sc, a2, a3, a4, b1, b2, dt = step.c, step.cs, step.sc, step.a2, step.a3, step.a4, step.b1, step.b2, step.dt
+    cos, sin = math.cos, math.sin
+    x0, x1, x2, x3, x4, x5 = x_cop
+    for j in range(n):
+        xs = x_s + v_x * j * dt
+        ys = y_s + v_y * j * dt
+        x0, x1, x2, x3, x4, x5 = (c * x0 + cs * x1 + b1 * xs,
+                                  sc * x0 + c * x1 + b2 * xs,
+                                  c * x2 + cs * x3 + b1 * ys,
+                                  sc * x2 + c * x3 + b2 * ys,
+                                  ys * (a2 * x0 + a3 * x1) - xs * (a2 * x2 + a3 * x3) + x4 + dt * x5,
+                                  ys * (a4 * x0 + a2 * x1) - xs * (a4 * x2 + a2 * x3) + x5)
+        wx, wy = x0 + cop_x, x2 + cop_y
+        rows += (wx, x1, wy, x3, x4, x5)
+        targets += (wx + d * cos(x4), wy + d * sin(x4), x4)
+
+
+def constant_velocity_rows(pose, velocity, dt, n, rows, targets, d) -> None:
+    """`predict_constant_velocity` on floats: appends the n states (pose + velocity j dt,
+    j = 1..n, 6 floats each) to `rows` and their tracked frames to `targets`."""
+    p0, p1, p2 = pose
+    v0, v1, v2 = velocity
+    cos, sin = math.cos, math.sin
+    for j in range(1, n + 1):
+        h = j * dt
+        x, y, th = p0 + v0 * h, p1 + v1 * h, p2 + v2 * h
+        rows += (x, v0, y, v1, th, v2)
+        targets += (x + d * cos(th), y + d * sin(th), th)
 
 
 # ---------------------------------------------------------------------------------------
@@ -213,6 +336,10 @@ class _Layout:
             self.slices[name] = slice(i, i + size)
             i += size
         self.size = i
+
+    def span(self, first: str, last: str) -> slice:
+        """The slice from field `first` to field `last` (both included; contiguous)."""
+        return slice(self.slices[first].start, self.slices[last].stop)
 
 
 class EstimatorCore:
@@ -234,6 +361,12 @@ class EstimatorCore:
     After `step`, read `predicted_target` (N, 3), `current_target` (3,), `estimated_state`
     (6,) in W, `estimated_phase` (2,), `predicted_states` (N, 6) in W, `initialised`.
     Predictions are made from the latest sample (estimator.offset_s before the tick).
+
+    The numeric state is kept in lists of Python floats (`_flags`, `_x`, `_cop`, ...,
+    `_outputs`; systems/faults.py reads and writes `_gate` too), the components keep theirs
+    likewise: arithmetic on a few numbers costs less than numpy calls. `state_vector` packs
+    them into the flat vector (P, 6x6, is updated in place in it); `flags`, `x`, `cop`, the
+    outputs above, ... are array copies of them.
     """
 
     def __init__(self, config: ScenarioConfig, N: int | None = None, keep_baseline: bool = False,
@@ -248,9 +381,13 @@ class EstimatorCore:
         self.N = int(config.controller.N if N is None else N)
         self.d = float(config.controller.d)
         self.lowpass_cutoff_hz = float(est.lowpass_cutoff_hz)
+        # the CoP's low-pass gain per period
+        self._cop_gain = 1.0 - math.exp(-2.0 * math.pi * self.lowpass_cutoff_hz * self.dt)
         Q = np.diag(std_to_si(est.process_std) ** 2)
         self.R = np.diag(std_to_si(est.measurement_std) ** 2)
+        self._r_xy = float(self.R[0, 0])  # the position gate's measurement variance (systems/faults.py)
         self.ekf = LipmEkf(self.params, self.dt, Q, self.R)
+        self._step_model = lipm.affine_step(self.dt, self.params)
         self.phase = PhaseDetector.from_config(est, LEFT)
         # The swing foot's velocity for the predictor: a smoother differentiation than the
         # detector's (which is fast, for early phase changes; its noise would enter (4)).
@@ -294,30 +431,20 @@ class EstimatorCore:
         ])
         self._s = np.zeros(self.layout.size)
         L = self.layout.slices
-        self.flags = self._s[L["flags"]]
-        self.x = self._s[L["x"]]  # estimate in W
         self.P = self._s[L["P"]].reshape(6, 6)
-        self.cop = self._s[L["cop"]]
-        self.cop_prev = self._s[L["cop_prev"]]
-        self.swing_prev = self._s[L["swing_prev"]]  # swing foot in W at the previous tick
-        self.ds_pose = self._s[L["ds_pose"]]
-        self.waist = self._s[L["waist"]]  # last measured waist (heading unwrapped)
-        self.feet = self._s[L["feet"]]
-        self.predicted_target = self._s[L["predicted_target"]].reshape(n, 3)
-        self.current_target = self._s[L["current_target"]]
-        self.estimated_state = self._s[L["estimated_state"]]
-        self.estimated_phase = self._s[L["estimated_phase"]]
-        self.gate = self._s[L["gate"]]  # outlier gate and coasting (systems/faults.py)
-        self.predicted_states = np.zeros((n, 6))
+        # what one write each fills (see _saved_state and step)
+        self._feet_span = self.layout.span("cop", "feet")
+        self._write_head = _FloatWriter(self._s, self.layout.span("flags", "x"))
+        self._write_feet = _FloatWriter(self._s, self._feet_span)
+        self._outputs_span = self.layout.span("predicted_target", "estimated_phase")
+        self._write_rest = _FloatWriter(self._s, self.layout.span("phase_det", "gate"))  # components to gate
+        self._predicted_rows = [0.0] * (6 * n)  # predicted_states, made an array when read
         self.baseline_states = np.zeros((n, 6))
         self.baseline_targets = np.zeros((n, 3))
+        self._write_baseline = _FloatWriter(self.baseline_states, slice(0, 6 * n))
+        self._write_baseline_targets = _FloatWriter(self.baseline_targets, slice(0, 3 * n))
         self._A = np.empty((6, 6))
         self._B = np.empty((6, 2))
-        self._xc = np.zeros(6)
-        self._z = np.zeros(6)
-        self._ps = np.zeros(2)
-        self._vel = np.zeros(3)
-        self._pose = np.zeros(3)
         self._version = 0  # bumped by step, reset and load_state_vector (DancerEstimator's sync)
         self.reset()
 
@@ -332,23 +459,25 @@ class EstimatorCore:
         return self._saved_state().copy()
 
     def _saved_state(self) -> np.ndarray:
-        """The state vector itself (not a copy), components saved into it first."""
-        self._save_components()
+        """The state vector itself (not a copy), the float state packed into it first."""
+        self._write_head.write(*self._flags, *self._x)
+        self._write_feet.write(*self._cop, *self._cop_prev, *self._swing_prev, *self._ds_pose, *self._waist,
+                               *self._feet)
+        self._write_rest.write(*self.phase.state_values(), *self.waist_diff.state_values(),
+                               *self.feet_diff.state_values(), *self._outputs, *self._gate)
         return self._s
 
     def load_state_vector(self, v) -> None:
         self._version += 1
         self._s[:] = v
-        self._load_components()
-
-    def _save_components(self):
         L = self.layout.slices
-        self.phase.save(self._s[L["phase_det"]])
-        self.feet_diff.save(self._s[L["feet_diff"]])
-        self.waist_diff.save(self._s[L["waist_diff"]])
-
-    def _load_components(self):
-        L = self.layout.slices
+        head = self._s[:L["P"].start].tolist()
+        self._flags, self._x = head[:6], head[6:12]
+        rest = self._s[self._feet_span].tolist()
+        self._cop, self._cop_prev, self._swing_prev = rest[0:2], rest[2:4], rest[4:6]
+        self._ds_pose, self._waist, self._feet = rest[6:9], rest[9:12], rest[12:16]
+        self._gate = self._s[L["gate"]].tolist()
+        self._outputs = self._s[self._outputs_span].tolist()
         self.phase.load(self._s[L["phase_det"]])
         self.feet_diff.load(self._s[L["feet_diff"]])
         self.waist_diff.load(self._s[L["waist_diff"]])
@@ -356,28 +485,99 @@ class EstimatorCore:
     def reset(self) -> None:
         self._version += 1
         self._s.fill(0.0)
-        self.flags[3] = -np.inf
-        self.gate[0] = -np.inf
+        self._flags = [0.0, 0.0, 0.0, -math.inf, 0.0, 0.0]
+        self._x = [0.0] * 6  # estimate in W
+        self._cop = [0.0, 0.0]
+        self._cop_prev = [0.0, 0.0]
+        self._swing_prev = [0.0, 0.0]  # swing foot in W at the previous tick
+        self._ds_pose = [0.0] * 3
+        self._waist = [0.0] * 3  # last measured waist (heading unwrapped)
+        self._feet = [0.0] * 4
+        self._gate = [-math.inf, 0.0, 0.0, 0.0]  # outlier gate and coasting (systems/faults.py)
         self.phase.reset()
         self.waist_diff.reset()
         self.feet_diff.reset()
-        self.predicted_states.fill(0.0)
-        self.estimated_phase[:] = (1.0, LEFT)
-        self._save_components()
+        self._predicted_rows = [0.0] * (6 * self.N)
+        self._outputs = [0.0] * (3 * self.N + 9) + [1.0, float(LEFT)]  # see step
+        self._saved_state()
+
+    # -- the float state as arrays (copies) -------------------------------------------------
+
+    @property
+    def predicted_states(self) -> np.ndarray:
+        """(N, 6) the predicted model states in W (a copy)."""
+        return np.reshape(self._predicted_rows, (self.N, 6))
+
+    @property
+    def predicted_target(self) -> np.ndarray:
+        """(N, 3) the predicted tracked frames p_h in W (a copy)."""
+        return np.reshape(self._outputs[:3 * self.N], (self.N, 3))
+
+    @property
+    def current_target(self) -> np.ndarray:
+        """(3,) the tracked frame p_h of the estimate (a copy)."""
+        return np.array(self._outputs[3 * self.N:3 * self.N + 3])
+
+    @property
+    def estimated_state(self) -> np.ndarray:
+        """(6,) the estimate in W (a copy)."""
+        return np.array(self._outputs[3 * self.N + 3:3 * self.N + 9])
+
+    @property
+    def estimated_phase(self) -> np.ndarray:
+        """(2,) [double support 0/1, support foot] (a copy)."""
+        return np.array(self._outputs[3 * self.N + 9:])
+
+    @property
+    def flags(self) -> np.ndarray:
+        return np.array(self._flags)
+
+    @property
+    def x(self) -> np.ndarray:
+        """(6,) the estimate in W."""
+        return np.array(self._x)
+
+    @property
+    def cop(self) -> np.ndarray:
+        return np.array(self._cop)
+
+    @property
+    def cop_prev(self) -> np.ndarray:
+        return np.array(self._cop_prev)
+
+    @property
+    def swing_prev(self) -> np.ndarray:
+        return np.array(self._swing_prev)
+
+    @property
+    def ds_pose(self) -> np.ndarray:
+        return np.array(self._ds_pose)
+
+    @property
+    def waist(self) -> np.ndarray:
+        return np.array(self._waist)
+
+    @property
+    def feet(self) -> np.ndarray:
+        return np.array(self._feet)
+
+    @property
+    def gate(self) -> np.ndarray:
+        return np.array(self._gate)
 
     # -- flags ----------------------------------------------------------------------------
 
     @property
     def initialised(self) -> bool:
-        return self.flags[0] > 0.5
+        return self._flags[0] > 0.5
 
     @property
     def ekf_active(self) -> bool:
-        return self.flags[1] > 0.5
+        return self._flags[1] > 0.5
 
     @property
     def ekf_support(self) -> int:
-        return int(round(self.flags[2]))
+        return int(round(self._flags[2]))
 
     @property
     def foot_velocity(self) -> np.ndarray:
@@ -404,162 +604,165 @@ class EstimatorCore:
             status: (2,) [valid, sample time]; a sample is new when valid and its time changed.
         """
         self._version += 1
+        flags = self._flags
         # new, valid and accepted by the outlier gate (heading re-resolved by continuity)
-        new, waist_pose = faults.gate_sample(self, status, waist_pose, feet)
+        status, feet = as_floats(status), as_floats(feet)
+        new, waist_pose = faults.gate_sample(self, status, as_floats(waist_pose), feet)
         if new:
-            ts = float(status[1])
-            self.flags[3] = ts
+            ts = flags[3] = float(status[1])
             self._ingest(ts, waist_pose, feet)
-        if not self.initialised:
+        if not flags[0] > 0.5:
             return
-        # how far past the latest sample the controller's step 0 starts
-        self.lead_s = max(0.0, t + self._controller_delay - self.flags[3]) if self.compensate_latency else 0.0
         det = self.phase
-        if det.double_support or not det.swing_confirmed:  # (4) once the swing is confirmed
-            self.flags[1] = 0.0
-            self.x[X], self.x[Y], self.x[TH] = self.ds_pose
-            v = self.waist_diff.value
-            self.x[XD], self.x[YD], self.x[THD] = v
+        single_support = not det.double_support and det.swing_confirmed  # (4) once the swing is confirmed
+        if single_support:
+            x = self._single_support_update(new)
         else:
-            s = det.support
-            stance = self.feet[2 * s: 2 * s + 2]
-            swing = self.feet[2 * det.swing: 2 * det.swing + 2]
-            if not self.ekf_active:
-                # Entering SSP: initialise from the DSP estimate (continuous in W).
-                self.x[X], self.x[Y], self.x[TH] = self.ds_pose
-                self.x[XD], self.x[YD], self.x[THD] = self.waist_diff.value
-                self.cop[:] = stance
-                self.P[:] = self.R
-                self.flags[1] = 1.0
-                self.flags[2] = s
-            else:
-                if s != self.ekf_support:
-                    # Support changed foot without a detected DSP: new CoP frame, same W estimate.
-                    self.flags[2] = s
-                    self.cop[:] = stance
-                elif new:
-                    a = 1.0 - math.exp(-2.0 * math.pi * self.lowpass_cutoff_hz * self.dt)
-                    self.cop += a * (stance - self.cop)
-                # Time update over the last period with the previous CoP and swing foot.
-                self._to_cop(self.x, self.cop_prev, self._xc)
-                self._ps[:] = self.swing_prev - self.cop_prev
-                self.ekf.predict(self._xc, self.P, self._ps)
-                self._from_cop(self._xc, self.cop_prev, self.x)
-                if new:
-                    self._measurement_world(self._z)
-                    self._z[TH] = _unwrap_near(float(self._z[TH]), float(self.x[TH]))
-                    self._to_cop(self.x, self.cop, self._xc)
-                    self._z[X] -= self.cop[0]
-                    self._z[Y] -= self.cop[1]
-                    if self.lag_compensation:
-                        # the filtered derivative lags a signal of acceleration a by
-                        # lag = order a_lp / (1 - a_lp) h + h / 2: add lag * a, a from model (2).
-                        # Off by default: with the CoP at the foot's centre the model's
-                        # acceleration is biased (the leader's CoP rolls) and this hurt.
-                        self._ps[:] = swing - self.cop
-                        xdot = lipm.continuous_dynamics(self._xc, self._ps, self.params)
-                        self._z[XD] += self.velocity_lag_s * xdot[XD]
-                        self._z[YD] += self.velocity_lag_s * xdot[YD]
-                        self._z[THD] += self.velocity_lag_s * xdot[THD]
-                    self.ekf.update(self._xc, self.P, self._z)
-                    self._from_cop(self._xc, self.cop, self.x)
-            self.cop_prev[:] = self.cop
-            self.swing_prev[:] = swing
+            flags[1] = 0.0
+            ds, v = self._ds_pose, self.waist_diff.value_list
+            x = [ds[0], v[0], ds[1], v[1], ds[2], v[2]]
+        self._x = x
         faults.coasting_lead(self, t, new)  # coast on the prediction without a sample
-        self._predict()
-        self.estimated_state[:] = self.x
-        self.estimated_phase[0] = float(det.double_support)
-        self.estimated_phase[1] = float(det.support)
-        th = self.x[TH]
-        self.current_target[:] = (self.x[X] + self.d * math.cos(th), self.x[Y] + self.d * math.sin(th), th)
+        out = self._predict(single_support)  # the outputs, in the layout's order: predicted_target,
+        th = x[TH]
+        out += (x[X] + self.d * math.cos(th), x[Y] + self.d * math.sin(th), th)  # current_target,
+        out += x  # estimated_state,
+        out += (float(det.double_support), float(det.support))  # estimated_phase
+        self._outputs = out
         if self.keep_baseline:
             self._baseline()
 
-    def _ingest(self, ts, waist_pose, feet):
-        if self.initialised:
-            heading = _unwrap_near(float(waist_pose[2]), float(self.waist[2]))
+    def _single_support_update(self, new: bool) -> list:
+        """The EKF in single support (entered, or time and measurement updates); returns the
+        estimate in W."""
+        flags = self._flags
+        det = self.phase
+        s = det.support
+        f = self._feet
+        stance = f[2 * s: 2 * s + 2]
+        swing = f[2 * det.swing: 2 * det.swing + 2]
+        if not flags[1] > 0.5:
+            # Entering SSP: initialise from the DSP estimate (continuous in W).
+            ds, v = self._ds_pose, self.waist_diff.value_list
+            x = [ds[0], v[0], ds[1], v[1], ds[2], v[2]]
+            self._cop = stance
+            self.P[:] = self.R
+            flags[1] = 1.0
+            flags[2] = float(s)
         else:
-            heading = float(waist_pose[2])
-        self.waist[0], self.waist[1], self.waist[2] = waist_pose[0], waist_pose[1], heading
-        self.feet[:] = feet
-        self.phase.update(ts, self.feet)
-        self.feet_diff.update(ts, self.feet)
+            cop = self._cop
+            if s != int(round(flags[2])):
+                # Support changed foot without a detected DSP: new CoP frame, same W estimate.
+                flags[2] = float(s)
+                cop = stance
+            elif new:
+                a = self._cop_gain
+                cop = [cop[0] + a * (stance[0] - cop[0]), cop[1] + a * (stance[1] - cop[1])]
+            self._cop = cop
+            # Time update over the last period with the previous CoP and swing foot.
+            cx, cy = self._cop_prev
+            x0, x1, x2, x3, x4, x5 = self._x
+            x0, x1, x2, x3, x4, x5 = self.ekf.predict_floats(
+                (x0 - cx, x1, x2 - cy, x3, x4, x5), self.P, self._swing_prev[0] - cx, self._swing_prev[1] - cy)
+            x0 += cx
+            x2 += cy
+            if new:
+                # measurement update in the CoP frame of now
+                w, v = self._waist, self.waist_diff.value_list
+                cx, cy = cop
+                z = [w[0] - cx, v[0], w[1] - cy, v[1], _unwrap_near(w[2], x4), v[2]]
+                xc = [x0 - cx, x1, x2 - cy, x3, x4, x5]
+                if self.lag_compensation:
+                    # the filtered derivative lags a signal of acceleration a by
+                    # lag = order a_lp / (1 - a_lp) h + h / 2: add lag * a, a from model (2).
+                    # Off by default: with the CoP at the foot's centre the model's
+                    # acceleration is biased (the leader's CoP rolls) and this hurt.
+                    xdot = lipm.continuous_dynamics(np.array(xc), np.array([swing[0] - cx, swing[1] - cy]),
+                                                    self.params)
+                    z[XD] += self.velocity_lag_s * xdot[XD]
+                    z[YD] += self.velocity_lag_s * xdot[YD]
+                    z[THD] += self.velocity_lag_s * xdot[THD]
+                x0, x1, x2, x3, x4, x5 = self.ekf.update_floats(xc, self.P, z)
+                x0 += cx
+                x2 += cy
+            x = [x0, x1, x2, x3, x4, x5]
+        self._cop_prev = self._cop[:]
+        self._swing_prev = swing
+        return x
+
+    def _ingest(self, ts, waist_pose, feet):
+        if self._flags[0] > 0.5:
+            heading = _unwrap_near(waist_pose[2], self._waist[2])
+        else:
+            heading = waist_pose[2]
+        self._waist = waist = [waist_pose[0], waist_pose[1], heading]
+        self._feet = feet = feet[:4]
+        self.phase.update(ts, feet)
+        self.feet_diff.push(ts, feet)
         prev_t = self.waist_diff._t
-        v = self.waist_diff.update(ts, self.waist)
-        if not self.initialised:
-            self.ds_pose[:] = self.waist
-            self.x[:] = 0.0
-            self.x[X], self.x[Y], self.x[TH] = self.waist
-            self.flags[0] = 1.0
+        v = self.waist_diff.push(ts, waist)
+        if not self._flags[0] > 0.5:
+            self._ds_pose = waist[:]
+            self._x = [waist[0], 0.0, waist[1], 0.0, waist[2], 0.0]
+            self._flags[0] = 1.0
             return
         if self.velocity_method == "kalman":
             # the constant-acceleration filter's position is the low-passed pose
-            self.ds_pose[:] = self.waist_diff.smoothed
+            self._ds_pose = self.waist_diff.smoothed_list[:]
             return
         h = ts - prev_t if prev_t is not None else self.dt
         # DSP low-pass with velocity feed-forward.
         a = 1.0 - math.exp(-2.0 * math.pi * self.lowpass_cutoff_hz * h)
+        ds = self._ds_pose
         for k in range(3):
-            pred = self.ds_pose[k] + v[k] * h
-            self.ds_pose[k] = pred + a * (self.waist[k] - pred)
+            pred = ds[k] + v[k] * h
+            ds[k] = pred + a * (waist[k] - pred)
 
-    def _measurement_world(self, z):
-        v = self.waist_diff.value
-        w = self.waist
-        z[X], z[XD], z[Y], z[YD], z[TH], z[THD] = (w[0], v[0], w[1], v[1], w[2], v[2])
-
-    @staticmethod
-    def _to_cop(x_world, cop, out):
-        out[:] = x_world
-        out[X] -= cop[0]
-        out[Y] -= cop[1]
-
-    @staticmethod
-    def _from_cop(x_cop, cop, out):
-        out[:] = x_cop
-        out[X] += cop[0]
-        out[Y] += cop[1]
-
-    def _predict(self):
+    def _predict(self, single_support: bool) -> list:
+        """Sets `predicted_states`; returns the predicted targets (a flat list of 3 N)."""
         det = self.phase
         n = self.N
         lead = self.lead_s
-        if det.double_support or not det.swing_confirmed:
-            self._vel[:] = self.waist_diff.value
-            self._pose[:] = self.ds_pose + self._vel * lead
-            predict_constant_velocity(self._pose, self._vel, self.dt, n, self.predicted_states)
+        rows, targets = [], []
+        if not single_support:
+            vel = self.waist_diff.value_list
+            pose = [p + v * lead for p, v in zip(self._ds_pose, vel)]
+            constant_velocity_rows(pose, vel, self.dt, n, rows, targets, self.d)
         else:
-            self._to_cop(self.x, self.cop, self._xc)
-            swing_v = self.foot_velocity[2 * det.swing: 2 * det.swing + 2]
-            swing_now = self.swing_prev - self.cop
+            cx, cy = self._cop
+            x = self._x
+            xc = [x[0] - cx, x[1], x[2] - cy, x[3], x[4], x[5]]
+            i = 2 * det.swing
+            vx, vy = self.feet_diff.value_list[i:i + 2]
+            sx, sy = self._swing_prev[0] - cx, self._swing_prev[1] - cy
             if lead > 0.0:
                 # (4) over the latency first, the swing foot held where it is measured
+                swing_now = np.array([sx, sy])
                 lipm.discretize_into(lead, swing_now, self.params, self._A, self._B)
-                self._xc[:] = self._A @ self._xc + self._B @ swing_now
-                swing_now = swing_now + swing_v * lead
+                xc = (self._A @ np.array(xc) + self._B @ swing_now).tolist()
+                sx, sy = sx + vx * lead, sy + vy * lead
             n_ss = n
             if self.predictor == "phase_aware":
                 remaining = det.ss_remaining()
                 if not math.isnan(remaining):
                     n_ss = min(n, int(round(max(0.0, remaining - lead) / self.dt)))
-            predict_single_support(self._xc, self.cop, swing_now, swing_v, self.dt, n_ss, self.params,
-                                   self.predicted_states, self._A, self._B)
+            single_support_rows(self._step_model, xc, sx, sy, vx, vy, n_ss, cx, cy, rows, targets, self.d)
             if n_ss < n:
                 # phase-aware: the foot lands at the expected end of the single support; from
                 # there on the weight transfer is predicted at constant velocity
-                last = self.predicted_states[n_ss - 1] if n_ss > 0 else self.x
-                self._pose[0], self._pose[1], self._pose[2] = last[X], last[Y], last[TH]
-                self._vel[0], self._vel[1], self._vel[2] = last[XD], last[YD], last[THD]
-                predict_constant_velocity(self._pose, self._vel, self.dt, n - n_ss,
-                                          self.predicted_states[n_ss:])
-        states_to_targets(self.predicted_states, self.d, self.predicted_target)
+                last = rows[-6:] if n_ss > 0 else x
+                constant_velocity_rows((last[X], last[Y], last[TH]), (last[XD], last[YD], last[THD]), self.dt,
+                                       n - n_ss, rows, targets, self.d)
+        self._predicted_rows = rows
+        return targets
 
     def _baseline(self):
         """Constant-velocity baseline in every phase: the DSP predictor (low-passed measured
         pose, filtered velocity), whatever the phase."""
-        self._vel[:] = self.waist_diff.value
-        predict_constant_velocity(self.ds_pose, self._vel, self.dt, self.N, self.baseline_states)
-        states_to_targets(self.baseline_states, self.d, self.baseline_targets)
+        rows, targets = [], []
+        constant_velocity_rows(self._ds_pose, self.waist_diff.value_list, self.dt, self.N, rows, targets, self.d)
+        self._write_baseline.write(*rows)
+        self._write_baseline_targets.write(*targets)
 
 
 def run_core(config: ScenarioConfig, t, waist, feet, valid=None, N=None, keep_baseline=True, predictor=None,
@@ -619,7 +822,8 @@ class DancerEstimator(LeafSystem):
     Inputs: `measured_waist_pose` 3, `measured_feet` 4, `measurement_status` 2.
     Outputs: `predicted_target` 3N, `current_target` 3, `estimated_state` 6,
     `estimated_phase` 2. Periodic discrete update at controller.dt, offset estimator.offset_s;
-    the core's whole numeric state is the block's discrete state.
+    the core's whole numeric state is the block's discrete state, in groups: one per output
+    (each output is a state output port) and the rest (`state_vector(context)` joins them).
     """
 
     def __init__(self, config: ScenarioConfig):
@@ -632,37 +836,50 @@ class DancerEstimator(LeafSystem):
         self._status_in = self.DeclareVectorInputPort("measurement_status", 2)
         self._core.reset()
         self._synced_version = -1  # see _update
-        self._synced_bytes = b""
-        self._state_index = self.DeclareDiscreteState(self._core.state_vector())
-        self.DeclarePeriodicDiscreteUpdateEvent(config.controller.dt, config.estimator.offset_s, self._update)
+        self._synced = []
+        # The core's flat state vector cut into discrete state groups: one per output (read
+        # out by a state output port: no Python callback per evaluation) and the rest before
+        # and after them (the output fields are contiguous in the core's layout).
         L = self._core.layout.slices
-        for name, size in (("predicted_target", 3 * self._N), ("current_target", 3),
-                           ("estimated_state", 6), ("estimated_phase", 2)):
-            self.DeclareVectorOutputPort(name, size, self._output(L[name]),
-                                         prerequisites_of_calc={self.xd_ticket()})
+        names = ("predicted_target", "current_target", "estimated_state", "estimated_phase")
+        size = self._core.layout.size
+        cuts = [0] + [L[name].start for name in names] + [L[names[-1]].stop, size]
+        self._cuts = [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+        vector = self._core.state_vector()
+        self._groups = [self.DeclareDiscreteState(vector[cut]) for cut in self._cuts]
+        self.DeclarePeriodicDiscreteUpdateEvent(config.controller.dt, config.estimator.offset_s, self._update)
+        for name in names:
+            group = self._groups[[cut.start for cut in self._cuts].index(L[name].start)]
+            self.DeclareStateOutputPort(name, group)
+        self._vector = np.zeros(size)
 
     @property
     def core(self) -> EstimatorCore:
         return self._core
 
-    def _output(self, block):
-        def calc(context, output: BasicVector):
-            output.SetFromVector(context.get_discrete_state(self._state_index).value()[block])
-
-        return calc
+    def state_vector(self, context) -> np.ndarray:
+        """The core's flat state vector held in `context` (its groups concatenated)."""
+        return np.concatenate([context.get_discrete_state(g).value() for g in self._groups])
 
     def _update(self, context, discrete_state):
         core = self._core
-        v = context.get_discrete_state(self._state_index).value()
+        values = [context.get_discrete_state(g).value() for g in self._groups]
         # The core still holds what this block wrote last (same bytes in the context, no
         # other use of the core since): loading it back would be a no-op, skip it.
-        if core._version != self._synced_version or v.tobytes() != self._synced_bytes:
-            core.load_state_vector(v)
+        if core._version != self._synced_version or any(
+                v.tobytes() != b for v, b in zip(values, self._synced)):
+            for v, cut in zip(values, self._cuts):
+                self._vector[cut] = v
+            core.load_state_vector(self._vector)
         core.step(context.get_time(), self._waist_in.Eval(context), self._feet_in.Eval(context),
                   self._status_in.Eval(context))
         s = core._saved_state()
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(s)
-        self._synced_bytes = s.tobytes()
+        synced = []
+        for g, cut in zip(self._groups, self._cuts):
+            part = s[cut]
+            discrete_state.set_value(g, part)
+            synced.append(part.tobytes())
+        self._synced = synced
         self._synced_version = core._version
 
 

@@ -207,34 +207,40 @@ _GATE_MAX_VELOCITY = tuple(float(v) for v in GATE_MAX_VELOCITY)
 
 
 def gate_sample(core, status, waist_pose, feet):
-    """(new, waist_pose): whether the sample is new and accepted, and the waist with its
-    heading re-resolved by continuity. Updates `core.gate`; see the module docstring."""
-    g = core.gate
-    if not (status[0] > 0.5 and status[1] != g[0] and status[1] != core.flags[3]):
+    """(new, waist_pose): whether the sample is new and accepted, and, if so, the waist as a
+    list (x, y, heading) with its heading re-resolved by continuity (else waist_pose as given).
+    status, waist_pose, feet: lists of floats (EstimatorCore.step converts the ports' arrays).
+    Updates the core's gate (`core._gate`, a list); see the module docstring."""
+    g = core._gate
+    flags = core._flags
+    ts = status[1]
+    if not (status[0] > 0.5 and ts != g[0] and ts != flags[3]):
         return False, waist_pose
-    ts = float(status[1])
     g[0] = ts
     # plain float arithmetic: 3 + 4 numbers, numpy calls would cost more than the math
-    w0, w1, w2 = float(waist_pose[0]), float(waist_pose[1]), float(waist_pose[2])
-    f0, f1, f2, f3 = float(feet[0]), float(feet[1]), float(feet[2]), float(feet[3])
+    w0, w1, w2 = waist_pose[0], waist_pose[1], waist_pose[2]
+    f0, f1, f2, f3 = feet[0], feet[1], feet[2], feet[3]
     isfinite = math.isfinite
     if not (isfinite(ts) and isfinite(w0) and isfinite(w1) and isfinite(w2) and isfinite(f0)
             and isfinite(f1) and isfinite(f2) and isfinite(f3)):
         g[2] += 1.0
         return False, waist_pose
-    if not core.initialised:
-        return True, np.array((w0, w1, w2))
-    h = ts - core.flags[3]
+    if not flags[0] > 0.5:  # not initialised: the first sample
+        return True, [w0, w1, w2]
+    h = ts - flags[3]
     if not h > 0.0:
         g[2] += 1.0
         return False, waist_pose
     # the prediction's velocity clipped to what a dancer can do (a garbage velocity estimate
     # must not steer the gate)
-    cw = core.waist.tolist()
-    vel = core.waist_diff.value.tolist()
-    pred = [cw[k] + min(max(vel[k], -vmax), vmax) * h for k, vmax in enumerate(_GATE_MAX_VELOCITY)]
+    cw = core._waist
+    v0, v1, v2 = core.waist_diff.value_list
+    m0, m1, m2 = _GATE_MAX_VELOCITY
+    p0 = cw[0] + min(max(v0, -m0), m0) * h
+    p1 = cw[1] + min(max(v1, -m1), m1) * h
+    p2 = cw[2] + min(max(v2, -m2), m2) * h
     # heading: the candidate + k pi nearest to the prediction
-    dth = _wrap(w2 - pred[2])
+    dth = _wrap(w2 - p2)
     k = round(dth / math.pi)
     if k != 0:
         dth -= k * math.pi
@@ -242,24 +248,24 @@ def gate_sample(core, status, waist_pose, feet):
     if abs(dth) > HEADING_GATE_RAD + 0.5 * GATE_YAW_ACCEL * h * h:
         g[2] += 1.0
         return False, waist_pose
-    w2 = pred[2] + dth
-    d2 = (w0 - pred[0]) ** 2 + (w1 - pred[1]) ** 2
-    if d2 > CHI2_GATE * _gate_var(float(core.R[0, 0]), h):
+    w2 = p2 + dth
+    d2 = (w0 - p0) ** 2 + (w1 - p1) ** 2
+    if d2 > CHI2_GATE * _gate_var(core._r_xy, h):
         g[2] += 1.0
         return False, waist_pose
-    cf = core.feet.tolist()
+    cf = core._feet
     limit = FOOT_JUMP_M + FOOT_SPEED_MPS * h
     if math.hypot(f0 - cf[0], f1 - cf[1]) > limit or math.hypot(f2 - cf[2], f3 - cf[3]) > limit:
         g[2] += 1.0
         return False, waist_pose
-    return True, np.array((w0, w1, w2))
+    return True, [w0, w1, w2]
 
 
 def coasting_lead(core, t: float, new: bool) -> None:
-    """Sets `core.lead_s` (and the time the estimate refers to, `core.gate[1]`)."""
-    g = core.gate
-    if core.double_support or new or not core.ekf_active:
-        g[1] = core.flags[3]
+    """Sets `core.lead_s` (and the time the estimate refers to, `core._gate[1]`)."""
+    g = core._gate
+    if new or core.phase.double_support or not core._flags[1] > 0.5:
+        g[1] = core._flags[3]
     else:
         g[1] += core.dt  # single support, no sample: the EKF time update moved x one period
     since = t - g[1]

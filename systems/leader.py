@@ -96,7 +96,8 @@ import math
 from typing import Dict, List
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from scipy.signal import lfilter
 
 from systems import choreography
@@ -696,6 +697,20 @@ PORT_NAMES = (
 )
 
 
+def _port_slices():
+    sizes = dict(waist_pose=3, waist_velocity=3, com=3, left_foot=3, right_foot=3, phase=2, cop=3,
+                 model_state=6, tracked_frame=3, tracked_frame_velocity=3)
+    slices, start = {}, 0
+    for name in PORT_NAMES:
+        slices[name] = slice(start, start + sizes[name])
+        start += sizes[name]
+    return slices, start
+
+
+# Rows of each output port in the `sample` port (and in the leader's table).
+PORT_SLICES, SAMPLE_SIZE = _port_slices()
+
+
 class WaltzLeader(LeafSystem):
     """The truth leader as a Drake system: interpolates a precomputed `LeaderMotion`.
 
@@ -718,6 +733,11 @@ class WaltzLeader(LeafSystem):
     | `model_state` | 6 | m, m/s, m, m/s, rad, rad/s | paper state (1): CoM relative to the CoP (axes of W), CoM velocity, heading, heading rate |
     | `tracked_frame` | 3 | m, m, rad | p_h: the waist moved d along the heading, with the heading, W |
     | `tracked_frame_velocity` | 3 | m/s, m/s, rad/s | time derivative of p_h, W |
+    | `sample` | 32 | - | all of the above concatenated in that order (`PORT_SLICES` gives each one's rows): one port for a logger |
+
+    All ports are slices of one cache entry (the whole sample at the context time, computed
+    once per time: prerequisite time only), interpolated from one table of every port's
+    columns: the same arithmetic per element as interpolating each port's own array.
     """
 
     def __init__(self, motion: LeaderMotion, d: float):
@@ -727,25 +747,32 @@ class WaltzLeader(LeafSystem):
         self._t0 = float(motion.t[0])
         self._dt = float(motion.dt)
         self._K = len(motion.t)
-        phase = np.column_stack([motion.double_support.astype(float), motion.support.astype(float)])
-        self._arrays = {
+        columns = {
             "waist_pose": motion.waist_pose,
             "waist_velocity": motion.waist_velocity,
             "com": motion.com,
             "left_foot": motion.left_foot,
             "right_foot": motion.right_foot,
+            "phase": np.column_stack([motion.double_support.astype(float), motion.support.astype(float)]),
             "cop": motion.cop,
             "model_state": motion.model_state,
             "tracked_frame": motion.tracked_frame(self._d),
             "tracked_frame_velocity": motion.tracked_frame_velocity(self._d),
         }
-        self._phase = phase
+        self._table = np.ascontiguousarray(np.hstack([np.asarray(columns[name], dtype=float)
+                                                      for name in PORT_NAMES]))
+        self._phase_rows = PORT_SLICES["phase"]
+        self._sample_cache = self.DeclareCacheEntry(
+            "sample", ValueProducer(allocate=AbstractValue.Make(np.zeros(SAMPLE_SIZE)).Clone,
+                                    calc=self._calc_sample),
+            prerequisites_of_calc={self.time_ticket()})
+        ticket = {self._sample_cache.ticket()}
         for name in PORT_NAMES:
-            if name == "phase":
-                self.DeclareVectorOutputPort("phase", 2, self._calc_phase)
-            else:
-                array = self._arrays[name]
-                self.DeclareVectorOutputPort(name, array.shape[1], self._make_calc(array))
+            rows = PORT_SLICES[name]
+            self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._make_calc(rows),
+                                         prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("sample", SAMPLE_SIZE, self._make_calc(slice(0, SAMPLE_SIZE)),
+                                     prerequisites_of_calc=ticket)
         self.set_name("WaltzLeader")
 
     @property
@@ -766,16 +793,24 @@ class WaltzLeader(LeafSystem):
         k = min(k, self._K - 2)
         return k, min(max(s - k, 0.0), 1.0)
 
-    def _make_calc(self, array):
+    def sample_at(self, t: float) -> np.ndarray:
+        """The `sample` port's value at time t (SAMPLE_SIZE,)."""
+        k, f = self._locate(t)
+        table = self._table
+        row = table[k] * (1.0 - f) + table[k + 1] * f
+        row[self._phase_rows] = table[k + 1, self._phase_rows] if f > 1.0 - 1e-9 else table[k, self._phase_rows]
+        return row
+
+    def _calc_sample(self, context, value):
+        value.set_value(self.sample_at(context.get_time()))
+
+    def _make_calc(self, rows: slice):
+        cache = self._sample_cache
+
         def calc(context, output: BasicVector):
-            k, f = self._locate(context.get_time())
-            output.SetFromVector(array[k] * (1.0 - f) + array[k + 1] * f)
+            output.SetFromVector(cache.Eval(context)[rows])
 
         return calc
-
-    def _calc_phase(self, context, output: BasicVector):
-        k, f = self._locate(context.get_time())
-        output.SetFromVector(self._phase[k + 1] if f > 1.0 - 1e-9 else self._phase[k])
 
 
 LEADER_MARGIN_S = 1.0  # motion generated beyond sim.duration_s

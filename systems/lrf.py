@@ -20,8 +20,8 @@ tests/test_lrf.py). So the standard-normal draws come from a Drake `RandomSource
 (`kGaussian`, one vector of `NOISE_SIZE` per sensor period) that `add_sensor` wires into the
 sensor's `noise` input; `RandomSource` re-seeds itself from the generator in
 `SetRandomContext`, which gives the required reproducibility. Left unconnected (a bare
-`LrfSensor` in a unit test), the sensor draws from a numpy Generator held in its abstract
-state and seeded by the constructor's `seed`, so it is still deterministic.
+`LrfSensor` in a unit test), the sensor draws from a numpy Generator seeded by the
+constructor's `seed` and the sample index (no state), so it is still deterministic.
 
 Pure functions (`measure_mocap`, `sample_times`, `sample_motion`) carry the math, so the
 analysis can produce the same measurement stream without a Drake simulation.
@@ -34,7 +34,7 @@ import math
 import numpy as np
 from pydrake.common import RandomDistribution
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import RandomSource
 
 from diagrams.scenario import ScenarioConfig, SensorConfig, SensorNoiseConfig
@@ -42,7 +42,8 @@ from systems import faults as _faults
 
 # Order of the noise vector: waist x, y, heading; left foot x, y; right foot x, y.
 NOISE_SIZE = 7
-# Layout of the sensor's discrete state.
+# Layout of a measurement (waist, feet, status) as `_measure` returns it. The discrete state
+# holds it as three groups, one per output port (state output ports: no Python callback).
 _WAIST = slice(0, 3)
 _FEET = slice(3, 7)
 _STATUS = slice(7, 9)
@@ -136,7 +137,8 @@ class LrfSensor(LeafSystem):
     `add_sensor` adds; optional, see the module docstring).
     Output ports: `measured_waist_pose` 3 (x, y, heading W), `measured_feet` 4 (lx, ly, rx, ry
     W), `measurement_status` 2 = [valid 0/1, sample time s]; all held between samples and
-    zero with valid = 0 before the first sample.
+    zero with valid = 0 before the first sample. Each output is a state output port of its
+    own discrete state group (waist, feet, status), so reading them runs no Python.
     """
 
     def __init__(self, config: SensorConfig, seed: int = 0, with_robot_pose: bool = True):
@@ -155,7 +157,9 @@ class LrfSensor(LeafSystem):
         if with_robot_pose:
             self.DeclareVectorInputPort("robot_pose", 3)
         self._noise_in = self.DeclareVectorInputPort("noise", NOISE_SIZE)
-        self._meas_index = self.DeclareDiscreteState(_STATE_SIZE)
+        # One discrete state group per output (waist, feet, status), in this order.
+        self._groups = (self.DeclareDiscreteState(3), self.DeclareDiscreteState(4), self.DeclareDiscreteState(2))
+        self._feet_index = self._groups[1]
         # Injected faults (sensor.faults, systems/faults.py); a delay needs the truth's history.
         self._faults = list(getattr(config, "faults", []))
         self._delay_index = None
@@ -167,12 +171,9 @@ class LrfSensor(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(config.period_s, config.offset_s, self._sample_discrete)
         else:
             self.DeclarePeriodicUnrestrictedUpdateEvent(config.period_s, config.offset_s, self._sample)
-        self.DeclareVectorOutputPort("measured_waist_pose", 3, self._out(_WAIST),
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("measured_feet", 4, self._out(_FEET),
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("measurement_status", 2, self._out(_STATUS),
-                                     prerequisites_of_calc={self.xd_ticket()})
+        for name, index in zip(("measured_waist_pose", "measured_feet", "measurement_status"), self._groups):
+            self.DeclareStateOutputPort(name, index)
+        self._truth = np.empty(NOISE_SIZE)  # scratch of _sample_discrete: truth in noise order
 
     @property
     def config(self) -> SensorConfig:
@@ -180,12 +181,6 @@ class LrfSensor(LeafSystem):
 
     def get_noise_input_port(self):
         return self._noise_in
-
-    def _out(self, block: slice):
-        def calc(context, output: BasicVector):
-            output.SetFromVector(context.get_discrete_state(self._meas_index).value()[block])
-
-        return calc
 
     def _normals_of(self, context):
         """Standard normals of this sample: from the `noise` port (the diagram's RandomSource),
@@ -196,13 +191,27 @@ class LrfSensor(LeafSystem):
         return np.random.default_rng([self._seed, k]).standard_normal(NOISE_SIZE)
 
     def _sample_discrete(self, context, discrete_state):
-        values = self._measure(context, None)
-        discrete_state.get_mutable_vector(self._meas_index).SetFromVector(values)
+        if self._faults:
+            values = self._measure(context, None)
+            waist, feet, status = values[_WAIST], values[_FEET], values[_STATUS]
+        else:  # `measure_mocap`'s arithmetic (truth + normals * std) in fewer numpy calls
+            truth = self._truth
+            truth[0:3] = self._waist_in.Eval(context)
+            truth[3:5] = self._lfoot_in.Eval(context)[:2]
+            truth[5:7] = self._rfoot_in.Eval(context)[:2]
+            values = truth + self._normals_of(context) * self._std
+            waist, feet, status = values[0:3], values[3:7], (1.0, context.get_time())
+        waist_index, feet_index, status_index = self._groups
+        discrete_state.get_mutable_vector(waist_index).SetFromVector(waist)
+        discrete_state.get_mutable_vector(feet_index).SetFromVector(feet)
+        discrete_state.get_mutable_vector(status_index).SetFromVector(status)
 
     def _sample(self, context, state):
         line = state.get_mutable_abstract_state(self._delay_index).get_value()
         values = self._measure(context, line)
-        state.get_mutable_discrete_state(self._meas_index).set_value(values)
+        discrete = state.get_mutable_discrete_state()
+        for index, rows in zip(self._groups, (_WAIST, _FEET, _STATUS)):
+            discrete.get_mutable_vector(index).SetFromVector(values[rows])
 
     def _measure(self, context, line):
         """The new measurement state (waist, feet, status) from the inputs at this sample."""
@@ -213,7 +222,7 @@ class LrfSensor(LeafSystem):
             truth = _faults.delayed_truth(t, *truth, self._faults, line)
         waist, feet = measure_mocap(*truth, normals, self._std)
         if self._faults:
-            previous = context.get_discrete_state(self._meas_index).value()[_FEET]
+            previous = context.get_discrete_state(self._feet_index).value()
             waist, feet, valid = _faults.apply_measurement_faults(t, waist, feet, valid, self._faults, previous)
         values = np.empty(_STATE_SIZE)
         values[_WAIST] = waist

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import math
 import os
 import sys
 import time
@@ -23,18 +24,22 @@ from pydrake.solvers import (
     OsqpSolver,
     SolverOptions,
 )
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from systems.mpc_qp import AffineUpdate, KinematicBounds, MpcQp, formulation_of_kind
 
-# Discrete state layout shared by FollowerMpc and ReactiveFollower.
-U1 = slice(0, 3)        # u_{k-1}: the command being applied (the `command` output)
-U2 = slice(3, 6)        # u_{k-2}
-STATUS = slice(6, 10)   # [status 0 solved / 1 fallback, update ms, iterations, control active]
-VIOLATIONS = 10         # count of solver answers outside the bounds beyond tolerance (clipped)
-VREF = slice(11, 14)    # acceleration level: the velocity reference, integral of the commands
-STATE_SIZE = 14
-# FollowerMpc only, after STATE_SIZE: the last QP solution ubar (3N) and how many of its
+# Discrete state of FollowerMpc and ReactiveFollower: three groups, the first two read out
+# directly by state output ports (no Python callback per evaluation).
+#   group "command" (3): u_{k-1}, the command being applied (the `command` output);
+#   group "solver_status" (4): [status 0 solved / 1 fallback, update ms, iterations,
+#       control active] (the `solver_status` output);
+#   group "memory": the layout below.
+U2 = slice(0, 3)        # u_{k-2}
+VIOLATIONS = 3          # count of solver answers outside the bounds beyond tolerance (clipped)
+VREF = slice(4, 7)      # acceleration level: the velocity reference, integral of the commands
+STATE_SIZE = 7          # size of the memory group before the fallback plan
+# FollowerMpc only, after STATE_SIZE in the memory group: the last QP solution ubar (3N) and
+# how many of its
 # commands have been applied since (1). On a failed solve the next command of that plan is
 # applied (projected on the bounds of u_k) while the plan lasts (N - 1 periods), then
 # `MpcQp.brake_command`; see `FollowerMpc.step`.
@@ -44,6 +49,11 @@ FALLBACK_PLAN_TAIL = True
 # (in command units, m/s or m/s^2 and rad/...: ten times OSQP's eps_abs), it is counted in
 # the VIOLATIONS state.
 BOUND_TOLERANCE = 1e-5
+
+# The program's bounds are the true ones shrunk by (i + 1) times this fraction of each bound
+# on the rows of horizon period i (N = 10: 1 to 10 ppm, e.g. 1.5e-6 to 1.5e-5 m/s of the 1.5
+# m/s velocity bound), see FollowerMpc.
+BOUND_BACKOFF = 1e-6
 
 
 # OSQP (ADMM) converges slowly on these ill-conditioned, jerk-coupled QPs (typically 500-3000
@@ -57,40 +67,56 @@ OSQP_MAX_ITER = 5000
 # `verbose` says): a constrained optimum with no active row is the unconstrained one.
 UNCONSTRAINED_CHECK = True
 
-# Size the program's Hessian is scaled to (see FollowerMpc): 100 cut OSQP's iterations by about
-# 2x against 1 (p99 ~1000 velocity level, ~2300 acceleration level, no failure) on instances
-# logged from closed-loop runs, with first commands matching Clarabel's alike.
-COST_SCALE = 100.0
+# Size the program's Hessian is scaled to (see FollowerMpc). With the tolerance ladder, on
+# 1900 steps of 20 s closed loops (mean OSQP iterations, velocity / acceleration level):
+# 10: 197 / -, 100: 99 / 358, 1000: 83 / 204, 10^4: 84 / 173; first commands against
+# Clarabel's: max 4e-5 / 1.3e-3 at 1000, 4e-5 / 5.9e-3 at 100, 4e-5 / 2.3e-3 at 10^4.
+# (Session 1, one stage: 100 cut the iterations ~2x against 1.)
+COST_SCALE = 1000.0
 
 
 try:
     _LIBC = ctypes.CDLL(None)
 except OSError:  # pragma: no cover - no C library to flush through
     _LIBC = None
+_DEVNULL_FD = None  # opened once, on the first muted solve
+
+
+def _mute_c_stdout():
+    """Points fd 1 (C-level stdout) at /dev/null; returns what `_unmute_c_stdout` restores.
+
+    OSQP 1.x prints "Polishing not needed - no active set detected at optimal point" from
+    polish.c whatever `verbose` says; the unconstrained check removes most cases, this
+    removes the rest, so a run's stdout carries only what the project prints. Two dup2
+    calls and a flush per solve (~1 us), /dev/null opened once.
+    """
+    global _DEVNULL_FD
+    if _LIBC is None:
+        return None
+    if _DEVNULL_FD is None:
+        _DEVNULL_FD = os.open(os.devnull, os.O_WRONLY)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(_DEVNULL_FD, 1)
+    return saved
+
+
+def _unmute_c_stdout(saved) -> None:
+    if saved is None:
+        return
+    _LIBC.fflush(None)
+    os.dup2(saved, 1)
+    os.close(saved)
 
 
 @contextlib.contextmanager
 def _quiet_c_stdout():
-    """Sends C-level writes to stdout (fd 1) to /dev/null for the duration.
-
-    OSQP 1.x prints "Polishing not needed - no active set detected at optimal point" from
-    polish.c whatever `verbose` says; the unconstrained check above removes most cases, this
-    removes the rest, so a run's stdout carries only what the project prints.
-    """
-    if _LIBC is None:
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(1)
-    null = os.open(os.devnull, os.O_WRONLY)
+    """`_mute_c_stdout` for the duration of a with block."""
+    saved = _mute_c_stdout()
     try:
-        os.dup2(null, 1)
         yield
     finally:
-        _LIBC.fflush(None)
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(null)
+        _unmute_c_stdout(saved)
 
 
 def clarabel_options(solver_id) -> SolverOptions:
@@ -107,18 +133,31 @@ OSQP_SETTINGS = dict(
     rho=1.0,
     max_iter=OSQP_MAX_ITER,
     polishing=1,
-    polish_refine_iter=5,
+    # Iterative refinement steps of the polish: 2 does as well as 5 here (same iterations and
+    # first commands to 1.6e-6 of Clarabel's over 600 closed-loop steps) for 6% fewer
+    # instructions a solve (valgrind: 1.63 vs 1.74 million); 0 doubles the iterations (the
+    # polish then misses the final eps and the ladder goes on).
+    polish_refine_iter=2,
     adaptive_rho=1,
     verbose=0,
 )
 
 
-# The persistent path's first-stage eps (`_PersistentOsqp`): solve to 1e-3, polish, and go
-# on to OSQP_SETTINGS' eps only where the polish does not land within it. On closed-loop
-# sequences this saves 10-60% of the iterations (p50 200 -> 175 and 300 -> 225 on the
-# settled loop, 250 -> 100 and 425 -> 200 on a saturated one) at the same first-command
-# accuracy against Clarabel (BENCHMARKS.md).
-OSQP_FIRST_EPS = 1e-3
+# The persistent path's tolerance ladder (`_PersistentOsqp`): solve to 1e-3 and polish; if
+# the polish does not land within OSQP_SETTINGS' eps (the active set was not identified yet),
+# go on from that iterate to 1e-4 and polish again, then 1e-5, then the final eps. Every
+# answer is either a polished active-set solution within the final eps or a final-eps ADMM
+# solution, as a single solve at that eps would give. On 1900 closed-loop steps of
+# sim-velocity this takes 99 iterations a step on average where one stage takes 177 and
+# the session-1 two stages (1e-3, 1e-6) 139, at the same first-command accuracy against
+# Clarabel (BENCHMARKS.md).
+OSQP_EPS_LADDER = (1e-3, 1e-4, 1e-5)
+OSQP_FIRST_EPS = OSQP_EPS_LADDER  # the name session-1 code and benchmarks use
+# A polish is accepted only if it satisfies every row to this (and the dual residual to the
+# final eps): a right active set is met to rounding (median 6e-17 on closed-loop steps), so
+# this turns away only wrong active sets, whose small violations would otherwise carry into
+# the next period's rate bounds (an interval of u_k empty by 1e-8 after riding v_max).
+POLISH_PRIMAL_TOLERANCE = 1e-9
 
 
 def osqp_options(solver_id) -> SolverOptions:
@@ -146,6 +185,7 @@ class _CommandSystemBase(LeafSystem):
         self._use_reference = (command_formulation == "acceleration"
                                and getattr(c, "velocity_state", "command") == "command")
         self._v_now = np.zeros(3)
+        self._zero3 = np.zeros(3)  # read-only use: the velocity level's unused velocity
         self._qp_bounds = MpcQp(command_formulation, self._N, self._dt,
                                 KinematicBounds.from_config(c), weight_scale=c.weight_scale,
                                 accel_cost=c.accel_cost, weight_decay=c.weight_decay)
@@ -153,54 +193,71 @@ class _CommandSystemBase(LeafSystem):
         self._current = self.DeclareVectorInputPort("current_target", 3)
         self._pose = self.DeclareVectorInputPort("robot_pose", 3)
         self._velocity = self.DeclareVectorInputPort("robot_velocity", 3)
-        self._state_index = self.DeclareDiscreteState(STATE_SIZE + self._extra_state_size())
+        self._command_index = self.DeclareDiscreteState(3)
+        self._status_index = self.DeclareDiscreteState(4)
+        self._memory_index = self.DeclareDiscreteState(STATE_SIZE + self._extra_state_size())
+        self._status = np.zeros(4)
         self.DeclarePeriodicDiscreteUpdateEvent(self._dt, float(c.offset_s), self._update)
-        ticket = {self.xd_ticket()}
-        self.DeclareVectorOutputPort("command", 3, self._calc_command, prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("solver_status", 4, self._calc_status, prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("command", self._command_index)
+        self.DeclareStateOutputPort("solver_status", self._status_index)
 
-    # -- outputs -----------------------------------------------------------------------
-
-    def _calc_command(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._state_index).value()[U1])
-
-    def _calc_status(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._state_index).value()[STATUS])
+    # -- state -------------------------------------------------------------------------
 
     def bound_violations(self, context) -> int:
         """How many solver answers were outside the bounds by more than BOUND_TOLERANCE."""
-        return int(context.get_discrete_state(self._state_index).value()[VIOLATIONS])
+        return int(context.get_discrete_state(self._memory_index).value()[VIOLATIONS])
+
+    def set_history(self, context, u_prev1, u_prev2, velocity_reference=None) -> None:
+        """Sets the last two applied commands u_{k-1} (the `command` output), u_{k-2} and,
+        if given, the acceleration level's integrated velocity reference v_{r,k}."""
+        context.SetDiscreteState(self._command_index, np.asarray(u_prev1, float))
+        memory = context.get_discrete_state(self._memory_index).value().copy()
+        memory[U2] = u_prev2
+        if velocity_reference is not None:
+            memory[VREF] = velocity_reference
+        context.SetDiscreteState(self._memory_index, memory)
 
     # -- update ------------------------------------------------------------------------
 
     def _update(self, context, discrete_state):
         started = time.perf_counter()
-        x = np.array(context.get_discrete_state(self._state_index).value())
-        u1, u2 = x[U1].copy(), x[U2].copy()
+        memory = context.get_discrete_state(self._memory_index).value().copy()
+        status = self._status
         if context.get_time() < self._control_start_s - 1e-9:
-            x[U1] = 0.0
-            x[U2] = 0.0
-            x[STATUS] = [0.0, 0.0, 0.0, 0.0]
-            discrete_state.set_value(self._state_index, x)
+            memory[U2] = 0.0
+            status[:] = 0.0
+            discrete_state.set_value(self._command_index, status[:3])
+            discrete_state.set_value(self._status_index, status)
+            discrete_state.set_value(self._memory_index, memory)
             return EventStatus.Succeeded()
-        self._v_now[:] = x[VREF]
-        u, status, _, iterations, violated = self._compute(context, u1, u2, x[STATE_SIZE:])
-        x[U2] = u1
-        x[U1] = u
+        u1 = context.get_discrete_state(self._command_index).value().copy()
+        u2 = memory[U2].copy()
+        self._v_now[:] = memory[VREF]
+        u, code, _, iterations, violated = self._compute(context, u1, u2, memory[STATE_SIZE:])
+        memory[U2] = u1
         if self._formulation == "acceleration":
-            x[VREF] += u * self._dt
+            memory[VREF] += u * self._dt
+        if violated:
+            memory[VIOLATIONS] += 1.0
+        discrete_state.set_value(self._command_index, u)
+        discrete_state.set_value(self._memory_index, memory)
         # The whole update's wall time (reads, h and bounds, solve, extraction), not the
         # solver's alone.
-        update_ms = (time.perf_counter() - started) * 1e3
-        x[STATUS] = [float(status), update_ms, float(iterations), 1.0]
-        x[VIOLATIONS] += 1.0 if violated else 0.0
-        discrete_state.set_value(self._state_index, x)
+        status[0] = code
+        status[1] = (time.perf_counter() - started) * 1e3
+        status[2] = iterations
+        status[3] = 1.0
+        discrete_state.set_value(self._status_index, status)
         return EventStatus.Succeeded()
 
     def _robot_state(self, context):
-        pose = np.asarray(self._pose.Eval(context), float)
+        """(pose, velocity): the velocity is v_{r,k} of the acceleration level (the own
+        reference or the measured one); the velocity level does not use it (zeros)."""
+        pose = self._pose.Eval(context)
         if self._use_reference:
             return pose, self._v_now.copy()
+        if self._formulation != "acceleration":
+            return pose, self._zero3
         velocity = (np.asarray(self._velocity.Eval(context), float)
                     if self._velocity.HasValue(context) else np.zeros(3))
         return pose, velocity
@@ -241,9 +298,10 @@ class FollowerMpc(_CommandSystemBase):
         update: input reads, h and bounds, solve, command extraction; time.perf_counter),
         iterations, control active 0/1].
 
-    Periodic discrete update at controller.dt, offset controller.offset_s. Discrete state:
-    [u_{k-1} (3), u_{k-2} (3), solver_status (4), bound-violation count (1), velocity
-    reference (3, acceleration level)]. The first
+    Periodic discrete update at controller.dt, offset controller.offset_s. Discrete state,
+    three groups: u_{k-1} (3, the `command` output), solver_status (4, its output), and the
+    memory [u_{k-2} (3), bound-violation count (1), velocity reference (3, acceleration
+    level), fallback plan (3N + 1)]; both outputs are state output ports. The first
     command of the QP solution is clipped onto the bounds of u_k (tiny solver violations);
     violations beyond `BOUND_TOLERANCE` are counted (`bound_violations(context)`). If the
     inputs hold NaN or the solver fails, the command is `MpcQp.brake_command` (every bound
@@ -261,7 +319,9 @@ class FollowerMpc(_CommandSystemBase):
     iteration cap `OSQP_MAX_ITER`), the same program is re-solved with Clarabel; only if
     that fails too does the brake fallback run. The reported iterations are then the sum of
     both solvers'. The program's cost is the paper's times a positive constant
-    (`COST_SCALE`), which leaves the minimizer unchanged. The persistent workspace's warm
+    (`COST_SCALE`), which leaves the minimizer unchanged; its bounds are the paper's shrunk
+    by 1-10 ppm along the horizon (`BOUND_BACKOFF`), so that solver rounding never carries a
+    sent command outside the true bounds, onto which the command is clipped. The persistent workspace's warm
     start is the only memory outside the Context: it changes a solution only within the
     solver tolerance.
 
@@ -298,17 +358,46 @@ class FollowerMpc(_CommandSystemBase):
         self._H_target = np.ascontiguousarray(self._cost_scale * maps.H_target)
         self._H_state = np.ascontiguousarray(self._cost_scale * maps.H_state)
         self._B_state = np.ascontiguousarray(maps.B_state)
-        self._lower0, self._upper0 = maps.lower0.copy(), maps.upper0.copy()
+        # Bounds backed off along the horizon: the program's rows of period i are the true
+        # bounds (symmetric, +-b) shrunk by (i + 1) BOUND_BACKOFF b. Optimal plans ride the
+        # corners of the bounds exactly (full acceleration into v_max, braked at the jerk
+        # bound to meet it): with the true bounds, a solution rounded 1e-9 past a corner
+        # makes the next period's rate rows demand more than v_max (an empty set of u_k, a
+        # sent command outside a bound by ~1e-6); with one uniform back-off the next
+        # program is feasible only by the rounding (OSQP and Clarabel then fail). Shrinking
+        # more with i leaves the previous plan, shifted, BOUND_BACKOFF b of slack in every
+        # row (the standard constraint tightening for recursive feasibility). The command
+        # is clipped onto the true bounds of u_k (`step`).
+        half_width = 0.5 * (maps.upper0 - maps.lower0)
+        period = (np.arange(len(half_width)) % (3 * self._N)) // 3  # row's horizon index
+        self._backoff = (BOUND_BACKOFF * (period + 1.0)
+                         * np.where(np.isfinite(half_width), half_width, 0.0))
+        self._lower0 = maps.lower0 + self._backoff
+        self._upper0 = maps.upper0 - self._backoff
         m = self._qp.A.shape[0]
-        self._s = np.zeros(12)            # (p_r, v_r, u_{k-1}, u_{k-2})
-        self._target = np.zeros(n)
+        # One buffer (target (3N), then the state s = (p_r, v_r, u_{k-1}, u_{k-2})) and one
+        # matrix, so that h is a single product; lower and upper are the halves of one buffer
+        # written by a single product too (a period's update is a few numpy calls).
+        self._ts = np.zeros(n + 12)
+        self._target = self._ts[:n]
+        self._s = self._ts[n:]
+        self._H_ts = np.ascontiguousarray(np.hstack([self._H_target, self._H_state]))
         self._dth = np.zeros(self._N)
         self._h = np.zeros(n)
-        self._h_tmp = np.zeros(n)
-        self._lo = np.zeros(m)
-        self._up = np.zeros(m)
-        self._shift = np.zeros(m)
+        self._bounds0 = np.concatenate([self._lower0, self._upper0])
+        self._B2 = np.ascontiguousarray(np.vstack([self._B_state, self._B_state]))
+        self._bounds = np.zeros(2 * m)
+        self._lo = self._bounds[:m]
+        self._up = self._bounds[m:]
+        # Interval of u_k under the true bounds: the rows of A on u_k alone (one per type and
+        # axis) divided by their coefficient, an affine map of s.
         self._first_rows, self._first_coef = _first_command_rows(self._qp.A)
+        rows, coef = self._first_rows.reshape(-1), self._first_coef.reshape(-1)
+        first_map = self._B_state[rows] / coef[:, None]
+        self._first_F2 = np.ascontiguousarray(np.vstack([first_map, first_map]))
+        self._first_c2 = np.concatenate([maps.lower0[rows] / coef, maps.upper0[rows] / coef])
+        self._first_buf = np.zeros(2 * len(rows))
+        self._first_view = self._first_buf.reshape(2, -1, 3)
         # The unconstrained minimizer -hessian^-1 h: the program's exact solution whenever it
         # satisfies every row (the QP is strictly convex), found without a solver.
         self._neg_inverse = -np.linalg.inv(self._hessian)
@@ -388,7 +477,7 @@ class FollowerMpc(_CommandSystemBase):
 
         Args: predicted targets pbar_h (3N, headings continuous or wrapped: unwrapped here
         next to the robot's), robot pose (3), robot velocity (3), u_{k-1}, u_{k-2} (3 each);
-        plan: None, or the (3N + 1,) fallback plan (the discrete state after STATE_SIZE),
+        plan: None, or the (3N + 1,) fallback plan (the memory group after STATE_SIZE),
         updated in place: a solved period stores its solution, a failed one applies the
         plan's next command (projected on the bounds of u_k: the plan was feasible from the
         commands applied since, so this is at most a clip) while it lasts, then brakes.
@@ -399,31 +488,45 @@ class FollowerMpc(_CommandSystemBase):
         bound too unless the velocity already exceeds it (then it brakes back at the allowed
         deceleration and jerk; `MpcQp.project_first_command`).
         """
-        velocity = np.asarray(velocity, float)
-        if not (np.isfinite(target).all() and np.isfinite(pose).all()
-                and np.isfinite(velocity).all()):
+        if not isinstance(velocity, np.ndarray):
+            velocity = np.asarray(velocity, float)
+        self._fill(target, pose, velocity, u1, u2)
+        # One finite test for all inputs (side by side in one buffer): NaN and inf propagate
+        # into the sum.
+        if not math.isfinite(float(self._ts.sum())):
             velocity = np.where(np.isfinite(velocity), velocity, 0.0)
             return self._brake(velocity, u1, u2, plan)
-        self._load(target, pose, velocity, u1, u2)
+        self._products()
         ubar, ok, iterations = self._solve(self._h, self._lo, self._up)
         if self.force_solver_failure:
             ok = False
-        if not ok or not np.isfinite(ubar).all():
+        if not ok or not math.isfinite(float(ubar.sum())):
             return self._brake(velocity, u1, u2, plan)
         # Interval of u_k: the rows of A that involve u_k alone (one per type and axis).
-        lo0 = (self._lo[self._first_rows] / self._first_coef).max(axis=0)
-        up0 = (self._up[self._first_rows] / self._first_coef).min(axis=0)
-        if (lo0 > up0 + BOUND_TOLERANCE).any():
+        lo0, up0 = self._first_interval()
+        gap = lo0 - up0
+        widest = gap.max()
+        if widest > BOUND_TOLERANCE:
             # A solver reporting success on an empty set of u_k: not to be trusted.
             return self._brake(velocity, u1, u2, plan)
-        u0 = ubar[:3]
-        outside = max(0.0, float((lo0 - u0).max()), float((u0 - up0).max()))
-        if (lo0 <= up0).all():
-            u0 = np.minimum(np.maximum(u0, lo0), up0)
+        # Onto the interval, axis by axis; an interval empty by rounding (0 < gap <= the
+        # tolerance): its midpoint, which misses each end by half the rounding.
+        u0 = np.minimum(np.maximum(ubar[:3], lo0), up0)
+        if widest > 0.0:
+            u0 = np.where(gap > 0.0, 0.5 * (lo0 + up0), u0)
+        outside = float(np.abs(u0 - ubar[:3]).max())
         if plan is not None:
             plan[:-1] = ubar
             plan[-1] = 1.0
         return u0, 0, iterations, outside > BOUND_TOLERANCE
+
+    def _first_interval(self):
+        """(lower, upper) of u_k under the true bounds, from this period's loaded rows (the
+        rows of A that involve u_k alone, one per constraint type and axis)."""
+        np.dot(self._first_F2, self._s, out=self._first_buf)
+        self._first_buf += self._first_c2
+        view = self._first_view
+        return view[0].max(axis=0), view[1].min(axis=0)
 
     def _brake(self, velocity, u1, u2, plan=None):
         qp = self._qp_bounds
@@ -438,30 +541,33 @@ class FollowerMpc(_CommandSystemBase):
     def _load(self, target, pose, velocity, u1, u2, unwrap=True):
         """h, lower and upper of this period into the buffers (headings unwrapped unless
         told otherwise)."""
+        self._fill(target, pose, velocity, u1, u2, unwrap)
+        self._products()
+
+    def _fill(self, target, pose, velocity, u1, u2, unwrap=True):
+        """The inputs into the target and state buffer (headings unwrapped unless told
+        otherwise)."""
         t = self._target
         t[:] = target
         if unwrap:
             # `unwrap_headings`, vectorized: the first heading next to the robot's, each next
-            # one next to its predecessor.
+            # one next to its predecessor (nothing to do when they already are, the usual case).
             th = t[2::3]
             d = self._dth
             d[0] = th[0] - pose[2]
             np.subtract(th[1:], th[:-1], out=d[1:])
-            np.mod(np.pi - d, 2.0 * np.pi, out=d)           # wrap_angle(d) = pi - this
-            np.subtract(np.pi, d, out=d)
-            np.cumsum(d, out=th)
-            th += pose[2]
-        s = self._s
-        s[0:3] = pose
-        s[3:6] = velocity
-        s[6:9] = u1
-        s[9:12] = u2
-        np.dot(self._H_target, t, out=self._h)
-        np.dot(self._H_state, s, out=self._h_tmp)
-        self._h += self._h_tmp
-        np.dot(self._B_state, s, out=self._shift)
-        np.add(self._lower0, self._shift, out=self._lo)
-        np.add(self._upper0, self._shift, out=self._up)
+            if np.abs(d).max() >= np.pi:
+                np.mod(np.pi - d, 2.0 * np.pi, out=d)           # wrap_angle(d) = pi - this
+                np.subtract(np.pi, d, out=d)
+                np.cumsum(d, out=th)
+                th += pose[2]
+        np.concatenate((pose, velocity, u1, u2), out=self._s)
+
+    def _products(self):
+        """h, lower and upper from the filled buffer."""
+        np.dot(self._H_ts, self._ts, out=self._h)
+        np.dot(self._B2, self._s, out=self._bounds)
+        self._bounds += self._bounds0
         self._program_stale = True
 
     def _sync_program(self):
@@ -540,12 +646,13 @@ class _PersistentOsqp:
     N blocks of 3 (one per period), and every constraint block of 3N rows is ordered by
     period, so "shifted one period" drops the first block and repeats the last.
 
-    Two-stage tolerance (`first_eps`, not None): each solve runs to eps `first_eps` and
-    polishes; only if the polish does not succeed with residuals within the settings'
-    eps_abs (the active set was not identified) does it continue from that iterate to the
-    settings' eps. So every answer is either polished
-    (exact on its active set) or converged to the settings' eps, as a single solve at that
-    eps would be, at fewer iterations (BENCHMARKS.md).
+    Tolerance ladder (`first_eps`: one eps or an increasing-accuracy sequence of them, e.g.
+    `OSQP_EPS_LADDER`): each solve runs to the first eps and polishes; if the polish does
+    not succeed with residuals within the settings' eps_abs (the active set was not
+    identified), it continues from that iterate (OSQP warm-starts from it) to the next eps
+    and polishes again, and finally to the settings' eps. So every answer is either
+    polished (exact on its active set, within the final eps) or converged to the settings'
+    eps, as a single solve at that eps would be, at fewer iterations (BENCHMARKS.md).
     """
 
     def __init__(self, solver, n, m, N, first_eps=None):
@@ -562,14 +669,19 @@ class _PersistentOsqp:
         ext = getattr(solver, "_solver", None)
         needed = ("update_data_vec", "solve", "solution", "info", "warm_start", "update_settings")
         self._ext = ext if all(hasattr(ext, a) for a in needed) else None
-        self._tight = self._first = None
+        final = solver.settings
+        self._eps = float(final.eps_abs)
+        self._stages = []  # settings objects, loosest first; the last one is the final eps
         if first_eps is not None and self._ext is not None:
-            final = solver.settings
-            self._tight = _copy_settings(final)
-            self._first = _copy_settings(final)
-            self._first.eps_abs = max(final.eps_abs, first_eps)
-            self._first.eps_rel = max(final.eps_rel, first_eps)
-            self._ext.update_settings(self._first)
+            ladder = [first_eps] if np.isscalar(first_eps) else list(first_eps)
+            for eps in ladder:
+                if eps > final.eps_abs:
+                    stage = _copy_settings(final)
+                    stage.eps_abs = max(final.eps_abs, eps)
+                    stage.eps_rel = max(final.eps_rel, eps)
+                    self._stages.append(stage)
+            self._stages.append(_copy_settings(final))
+            self._ext.update_settings(self._stages[0])
 
     @staticmethod
     def from_program(prog, u, N, settings=None, first_eps=None):
@@ -618,29 +730,41 @@ class _PersistentOsqp:
             ok = result.info.status_val == 1
             self._x, self._y = (result.x, result.y) if ok else (None, None)
             return np.asarray(result.x, float), ok, int(result.info.iter)
-        ext.update_data_vec(q=q, l=lo, u=up)
+        ext.update_data_vec(q, lo, up)
         if self.shift == "shifted":
             if self._x is not None:
                 ext.warm_start(self._x[self._x_shift], self._y[self._y_shift])
         elif self.shift == "cold":
             ext.warm_start(self._zero_x, self._zero_y)
-        with _quiet_c_stdout():
-            ext.solve()
-        info = ext.info
-        iterations = int(info.iter)
-        if self._first is not None and info.status_val in (1, 2, -2) and not (
-                info.status_polish == 1 and info.prim_res <= self._tight.eps_abs
-                and info.dual_res <= self._tight.eps_abs):
-            # Not polished to the final eps (OSQP calls a polish successful when it lowers
-            # the residuals, which a wrong active set can do at a loose eps): go on from
-            # this iterate (OSQP warm-starts from it) to the final eps.
-            ext.update_settings(self._tight)
-            with _quiet_c_stdout():
+        stages = self._stages
+        eps = self._eps
+        iterations = 0
+        saved = _mute_c_stdout()
+        try:
+            if not stages:
                 ext.solve()
-            ext.update_settings(self._first)
-            info = ext.info
-            iterations += int(info.iter)
-        ok = info.status_val == 1  # OSQP_SOLVED
+                info = ext.info
+                iterations = int(info.iter)
+            else:
+                last = len(stages) - 1
+                for i, stage in enumerate(stages):
+                    if i:
+                        ext.update_settings(stage)
+                    ext.solve()
+                    info = ext.info
+                    iterations += int(info.iter)
+                    # OSQP calls a polish successful when it lowers the residuals, which a
+                    # wrong active set can do at a loose eps: accept it only within the
+                    # final eps; else go on from this iterate at the next eps.
+                    if i == last or info.status_val not in (1, 2) or (
+                            info.status_polish == 1 and info.prim_res <= POLISH_PRIMAL_TOLERANCE
+                            and info.dual_res <= eps):
+                        break
+                if i:
+                    ext.update_settings(stages[0])
+        finally:
+            _unmute_c_stdout(saved)
+        ok = info.status_val == 1  # OSQP_SOLVED (at the eps of the stage that ended it)
         x = ext.solution.x
         if ok:
             self._x, self._y = x, ext.solution.y

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, ContinuousStateIndex, LeafSystem
 
 VELOCITY_COMMAND = "velocity"
 ACCELERATION_COMMAND = "acceleration"
@@ -24,8 +24,9 @@ class Omnibase(LeafSystem):
         tau = 0: ideal, v' = u (no extra state).
 
     Continuous state: (x, y, theta, xdot, ydot, thetadot) in W (m, m, rad, m/s, m/s, rad/s),
-    followed by v_ref (3, m/s, m/s, rad/s) for the lagged acceleration kind. Starts at
-    `initial_pose` at rest. theta is never wrapped.
+    followed by v_ref (3, m/s, m/s, rad/s) for the lagged acceleration kind; the ideal
+    velocity base (tau = 0) has the pose (x, y, theta) alone. Starts at `initial_pose` at
+    rest. theta is never wrapped.
 
     Input port:
       - command (3): (m/s, m/s, rad/s) for "velocity", (m/s^2, m/s^2, rad/s^2) for
@@ -53,14 +54,19 @@ class Omnibase(LeafSystem):
         self._tau = tau
         self._has_reference = command_kind == ACCELERATION_COMMAND and tau > 0.0
         self._ideal_velocity = command_kind == VELOCITY_COMMAND and tau == 0.0
-        size = 9 if self._has_reference else 6
+        # The ideal velocity base has the pose alone as its state (its velocity is the command)
+        # and `robot_pose` is then a state output port (no Python callback per evaluation).
+        size = 9 if self._has_reference else (3 if self._ideal_velocity else 6)
         x0 = np.zeros(size)
         x0[:3] = pose0
         self.DeclareContinuousState(BasicVector(x0))  # all "misc" (z): pose' need not equal v
         self._xdot = np.zeros(size)
         self._command = self.DeclareVectorInputPort("command", 3)
         state = {self.all_state_ticket()}
-        self.DeclareVectorOutputPort("robot_pose", 3, self._calc_pose, prerequisites_of_calc=state)
+        if self._ideal_velocity:
+            self.DeclareStateOutputPort("robot_pose", ContinuousStateIndex(0))
+        else:
+            self.DeclareVectorOutputPort("robot_pose", 3, self._calc_pose, prerequisites_of_calc=state)
         velocity_deps = ({self.all_state_ticket(), self._command.ticket()} if self._ideal_velocity
                          else state)
         self.DeclareVectorOutputPort("robot_velocity", 3, self._calc_velocity,
@@ -74,16 +80,15 @@ class Omnibase(LeafSystem):
     def servo_lag_s(self) -> float:
         return self._tau
 
-    def _u(self, context):
-        return np.asarray(self._command.Eval(context), dtype=float)
-
     def DoCalcTimeDerivatives(self, context, derivatives):
-        # Called several times per control period by the integrator: no per-call arrays
-        # beyond the input's (the ideal velocity base does not even read its state).
+        # Called once to a few times per simulator step by the integrator (explicit Euler for
+        # the ideal velocity base: once): no per-call arrays beyond the input's (the ideal
+        # velocity base does not even read its state), as few Python-to-Drake calls as can be.
         xdot = self._xdot
         u = self._command.Eval(context)
         if self._ideal_velocity:
-            xdot[0:3] = u               # velocity states unused (output is u itself)
+            derivatives.SetFromVector(u)  # pose' = u (the state is the pose alone)
+            return
         elif self._kind == VELOCITY_COMMAND:
             x = context.get_continuous_state_vector().CopyToVector()
             xdot[0:3] = x[3:6]
@@ -96,14 +101,14 @@ class Omnibase(LeafSystem):
             else:
                 xdot[6:9] = u
                 xdot[3:6] = (x[6:9] - x[3:6]) / self._tau
-        derivatives.get_mutable_vector().SetFromVector(xdot)
+        derivatives.SetFromVector(xdot)
 
     def _calc_pose(self, context, output):
         output.SetFromVector(context.get_continuous_state_vector().CopyToVector()[0:3])
 
     def _calc_velocity(self, context, output):
         if self._ideal_velocity:
-            output.SetFromVector(self._u(context))
+            output.SetFromVector(self._command.Eval(context))
         else:
             output.SetFromVector(context.get_continuous_state_vector().CopyToVector()[3:6])
 

@@ -27,7 +27,7 @@ import pytest
 
 from diagrams.scenario import LeaderConfig, LeaderVariabilityConfig, ScenarioConfig
 from systems import choreography, lipm
-from systems.leader import (HEADING_SMOOTHING_S, PORT_NAMES, WaltzLeader, add_leader, generate_leader_motion,
+from systems.leader import (HEADING_SMOOTHING_S, PORT_NAMES, PORT_SLICES, SAMPLE_SIZE, WaltzLeader, add_leader, generate_leader_motion,
                             smoothed_heading)
 
 DT = 0.001
@@ -347,7 +347,7 @@ def test_leaf_system_outputs_equal_the_arrays():
     builder = DiagramBuilder()
     leader = add_leader(builder, config)
     assert isinstance(leader, WaltzLeader) and leader.get_name() == "WaltzLeader"
-    assert [leader.get_output_port(i).get_name() for i in range(leader.num_output_ports())] == list(PORT_NAMES)
+    assert [leader.get_output_port(i).get_name() for i in range(leader.num_output_ports())] == [*PORT_NAMES, "sample"]
     assert leader.num_input_ports() == 0
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
@@ -553,3 +553,56 @@ def test_run_shorter_than_the_preparation_bar_has_a_motion(duration_s):
     motion = generate_leader_motion(config, 0, duration_s=duration_s)
     assert motion.t[0] == 0.0 and motion.t[-1] == pytest.approx(duration_s)
     assert np.all(np.isfinite(motion.com)) and np.all(motion.double_support)
+
+
+def _per_port_interpolation(motion, d, t):
+    """The leader's outputs at t as each port interpolated its own array before the ports
+    became slices of one cache entry (the former WaltzLeader, verbatim arithmetic)."""
+    s = (t - float(motion.t[0])) / float(motion.dt)
+    K = len(motion.t)
+    if s <= 0.0:
+        k, f = 0, 0.0
+    elif s >= K - 1:
+        k, f = K - 2, 1.0
+    else:
+        k = min(int(math.floor(s + 1e-9)), K - 2)
+        f = min(max(s - k, 0.0), 1.0)
+    arrays = {
+        "waist_pose": motion.waist_pose, "waist_velocity": motion.waist_velocity, "com": motion.com,
+        "left_foot": motion.left_foot, "right_foot": motion.right_foot, "cop": motion.cop,
+        "model_state": motion.model_state, "tracked_frame": motion.tracked_frame(d),
+        "tracked_frame_velocity": motion.tracked_frame_velocity(d),
+    }
+    out = {name: a[k] * (1.0 - f) + a[k + 1] * f for name, a in arrays.items()}
+    phase = np.column_stack([motion.double_support.astype(float), motion.support.astype(float)])
+    out["phase"] = phase[k + 1] if f > 1.0 - 1e-9 else phase[k]
+    return out
+
+
+def test_ports_are_bit_equal_to_per_port_interpolation_at_random_times():
+    """One cache entry serves every port: same values, to the bit, as interpolating each
+    port's own array, at random times, grid times, phase changes and beyond both ends."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    config = ScenarioConfig()
+    config.sim.duration_s = 8.0
+    builder = DiagramBuilder()
+    leader = add_leader(builder, config)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    lc = leader.GetMyContextFromRoot(context)
+    m, d = leader.motion, leader.d
+    rng = np.random.default_rng(7)
+    changes = _phase_changes(m)
+    times = np.concatenate([rng.uniform(0.0, m.t[-1], 300), m.t[rng.integers(0, len(m.t), 50)],
+                            m.t[changes], m.t[changes + 1], m.t[changes] + 0.3 * DT, m.t[changes] + (1 - 1e-12) * DT,
+                            [-1.0, 0.0, m.t[-1], m.t[-1] + 2.0], 0.01 * np.arange(1, 700)])
+    assert SAMPLE_SIZE == sum(s.stop - s.start for s in PORT_SLICES.values())
+    for t in times:
+        context.SetTime(float(t))
+        expected = _per_port_interpolation(m, d, float(t))
+        sample = np.array(leader.GetOutputPort("sample").Eval(lc))
+        for name in PORT_NAMES:
+            got = np.array(leader.GetOutputPort(name).Eval(lc))
+            assert np.array_equal(got, expected[name]), (name, t)
+            assert np.array_equal(sample[PORT_SLICES[name]], expected[name]), (name, t)

@@ -17,13 +17,19 @@ LEFT = np.array([0.9, -0.4, 0.0])
 RIGHT = np.array([1.1, -0.6, 0.0])
 
 
-def _diagram(config: ScenarioConfig, duration=None):
-    builder = DiagramBuilder()
+def _sensor_on_constant_truth(builder, config: ScenarioConfig):
+    """The scenario's sensor (and noise source) fed the constant WAIST, LEFT, RIGHT."""
     sensor = add_sensor(builder, config)
     for name, value in (("waist_pose", WAIST), ("left_foot", LEFT), ("right_foot", RIGHT),
                         ("robot_pose", np.zeros(3))):
         src = builder.AddSystem(ConstantVectorSource(value))
         builder.Connect(src.get_output_port(0), sensor.GetInputPort(name))
+    return sensor
+
+
+def _diagram(config: ScenarioConfig, duration=None):
+    builder = DiagramBuilder()
+    sensor = _sensor_on_constant_truth(builder, config)
     logs = {}
     for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
         logs[name] = LogVectorOutput(sensor.GetOutputPort(name), builder, config.sensor.period_s)
@@ -162,3 +168,27 @@ def test_pydrake_does_not_dispatch_a_python_set_random_state():
     diagram = builder.Build()
     diagram.SetRandomContext(diagram.CreateDefaultContext(), RandomGenerator(1))
     assert calls == []
+
+
+def test_block_sample_is_bit_equal_to_measure_mocap_of_its_noise_input():
+    """The block's update (fewer numpy calls, outputs as state output ports) equals
+    `measure_mocap` of its inputs and its `noise` input to the bit, at every sample."""
+    config = _config(offset=0.003)
+    builder = DiagramBuilder()
+    sensor = _sensor_on_constant_truth(builder, config)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.SetRandomContext(context, RandomGenerator(5))
+    sc = sensor.GetMyContextFromRoot(context)
+    std = noise_std_vector(config.sensor.noise)
+    for k in range(20):
+        t = 0.003 + 0.01 * k
+        simulator.AdvanceTo(t - 1e-6)  # just before the sample: the noise it will use
+        normals = np.array(sensor.get_noise_input_port().Eval(sc))
+        simulator.AdvanceTo(t + 1e-6)
+        waist, feet = measure_mocap(WAIST, LEFT, RIGHT, normals, std)
+        assert np.array_equal(sensor.GetOutputPort("measured_waist_pose").Eval(sc), waist), k
+        assert np.array_equal(sensor.GetOutputPort("measured_feet").Eval(sc), feet), k
+        status = sensor.GetOutputPort("measurement_status").Eval(sc)
+        assert status[0] == 1.0 and status[1] == pytest.approx(t, abs=1e-12)

@@ -24,7 +24,7 @@ from analysis.bench import record_inputs, scenario_for
 from analysis.metrics import bound_checks, count_bound_violations
 from diagrams.scenario import ScenarioConfig
 from diagrams.simulate import simulate
-from systems.mpc import FollowerMpc
+from systems.mpc import BOUND_BACKOFF, FollowerMpc
 from systems.mpc_qp import AffineUpdate, KinematicBounds, MpcQp, unwrap_headings
 
 AGREE_RTOL = {"velocity": (1e-5, 1e-5), "acceleration": (5e-3, 1e-3)}  # (every step, 99%)
@@ -98,6 +98,57 @@ def test_persistent_closed_loop_breaks_no_bound(name):
     assert np.all(log["solver_status"][active, 1] > 0.0)
 
 
+@pytest.mark.parametrize("solver", ["osqp_persistent", "osqp", "clarabel"])
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
+def test_commands_riding_into_the_velocity_bound_keep_every_bound_exactly(solver, kind):
+    """A far target: full acceleration into v_max, braked at the jerk bound to meet it exactly,
+    where a solution rounded a few 1e-9 too far would make the next period's rate bounds
+    demand more than v_max. The program's bounds are backed off by BOUND_BACKOFF, so every
+    command keeps the true bounds to rounding (1e-12), not merely to the solver's eps."""
+    config = ScenarioConfig()
+    config.controller.kind = kind
+    config.controller.solver = solver
+    mpc = FollowerMpc(config)
+    qp = mpc.qp
+    b = qp.bounds
+    dt = config.controller.dt
+    pose, velocity, u1, u2 = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    target = np.tile([3.0, -3.0, 3.0], config.controller.N)
+    commands = []
+    for _ in range(120):
+        u, status, _, violated = mpc.step(target, pose, velocity, u1, u2)
+        assert status == 0 and not violated
+        for _, lo, up in qp.first_command_limits(velocity, u1, u2):
+            assert np.all(u >= lo - 1e-12) and np.all(u <= up + 1e-12)
+        if kind == "velocity":
+            pose = pose + u * dt
+        else:
+            pose = pose + velocity * dt + 0.5 * u * dt * dt
+            velocity = velocity + u * dt
+            assert np.all(np.abs(velocity) <= b.v_max + 1e-12)
+        u2, u1 = u1, u
+        commands.append(u)
+    commands = np.array(commands)
+    # It did ride the bound: the x command reached v_max (velocity) / the velocity did.
+    reached = commands[:, 0] if kind == "velocity" else np.cumsum(commands[:, 0]) * dt
+    assert reached.max() > b.v_max[0] * (1.0 - 10 * BOUND_BACKOFF)
+
+
+def test_the_benchmarks_leaf_update_replays_what_step_computes(recorded):
+    """`pbdr bench`'s "FollowerMpc update" row runs the LeafSystem's own update on a context
+    with the recorded inputs and history (the velocity reference included): same commands
+    as `step` on those inputs, so its accuracy column measures the solver, not the replay."""
+    from analysis.bench import method_leaf_update
+
+    kind, config, inputs = recorded
+    prepare, run, result = method_leaf_update(config, "osqp_persistent")
+    mpc = FollowerMpc(config)
+    for step in inputs:
+        prepare(step)
+        u_leaf = result(run(step))[0]
+        np.testing.assert_allclose(u_leaf, mpc.step(*step)[0], rtol=0, atol=1e-12)
+
+
 def _load(name, *overrides):
     from diagrams.scenario import load_scenario
 
@@ -144,11 +195,16 @@ def test_update_vectors_and_first_command_interval_match_mpc_qp(kind):
         _, h, _ = qp.cost(unwrap_headings(target, pose[2]), pose, velocity, u1)
         lo, up = qp.constraint_bounds(velocity, u1, u2)
         np.testing.assert_allclose(mpc._h, mpc._cost_scale * h, rtol=1e-9, atol=1e-9 * np.max(np.abs(mpc._h)))
-        np.testing.assert_allclose(mpc._lo, lo, atol=1e-14)
-        np.testing.assert_allclose(mpc._up, up, atol=1e-14)
+        # The program's bounds: the true ones shrunk by (i + 1) BOUND_BACKOFF of each row's
+        # bound on the rows of horizon period i (blocks of 3N rows, 3 per period).
+        half = np.where(np.isfinite(up - lo), 0.5 * (up - lo), 0.0)
+        period = np.arange(len(lo)) % 30 // 3
+        np.testing.assert_allclose(mpc._lo, lo + BOUND_BACKOFF * (period + 1) * half, atol=1e-14)
+        np.testing.assert_allclose(mpc._up, up - BOUND_BACKOFF * (period + 1) * half, atol=1e-14)
+        assert (mpc._lo > lo).all() and (mpc._up < up).all()
+        # The command is clipped onto the true interval of u_k.
         lo0, up0 = qp.first_command_interval(velocity, u1, u2)
-        np.testing.assert_allclose((mpc._lo[mpc._first_rows] / mpc._first_coef).max(axis=0), lo0, atol=1e-12)
-        np.testing.assert_allclose((mpc._up[mpc._first_rows] / mpc._first_coef).min(axis=0), up0, atol=1e-12)
+        np.testing.assert_allclose(mpc._first_interval(), (lo0, up0), atol=1e-12)
 
 
 @pytest.mark.parametrize("solver", ["osqp", "osqp_persistent"])

@@ -64,7 +64,7 @@ def test_lag_makes_velocity_trail_the_command():
 
 
 def test_ports_and_state_sizes():
-    for kind, tau, n in (("velocity", 0.0, 6), ("velocity", 0.1, 6), ("acceleration", 0.0, 6),
+    for kind, tau, n in (("velocity", 0.0, 3), ("velocity", 0.1, 6), ("acceleration", 0.0, 6),
                          ("acceleration", 0.1, 9)):
         base = Omnibase(kind, tau, P0)
         assert base.num_input_ports() == 1 and base.get_input_port().size() == 3

@@ -32,7 +32,8 @@ def _update_times(simulator, diagram, blocks, duration):
     def monitor(root_context):
         now = root_context.get_time()
         for name, block in blocks.items():
-            value = block.GetMyContextFromRoot(root_context).get_discrete_state(0).value().copy()
+            xd = block.GetMyContextFromRoot(root_context).get_discrete_state()
+            value = np.concatenate([xd.get_vector(i).value() for i in range(xd.num_groups())])
             if name in last and not np.array_equal(value, last[name], equal_nan=True):
                 times[name].append(previous_time[0])
             last[name] = value

@@ -41,3 +41,6 @@ robot:
 sim:
   duration_s: 30.0
   control_start_s: 1.0
+  # The 40 ms servo lag (v' = (v_ref - v) / tau) has no exact fixed-step scheme:
+  # error-controlled RK3 (see tests/test_integration_exactness.py).
+  simulator: {integration_scheme: runge_kutta3, max_step_size: 0.01, use_error_control: true, accuracy: 0.0001}

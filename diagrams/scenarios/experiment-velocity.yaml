@@ -86,3 +86,6 @@ robot:
 sim:
   duration_s: 30.0
   control_start_s: 1.0
+  # The 40 ms servo lag (v' = (u - v) / tau) has no exact fixed-step scheme: error-controlled
+  # RK3 (checked against the matrix exponential in tests/test_integration_exactness.py).
+  simulator: {integration_scheme: runge_kutta3, max_step_size: 0.01, use_error_control: true, accuracy: 0.0001}

@@ -18,3 +18,8 @@ robot:
 sim:
   duration_s: 20.0
   control_start_s: 1.0
+  # The ideal acceleration base (servo_lag_s 0) integrates pose'' = u, u constant between the
+  # controller's events, at which every step ends: RK2 (Heun) is exact on that quadratic (to
+  # rounding), two derivatives a step (error-controlled RK3: three; Euler would not be
+  # exact). tests/test_integration_exactness.py.
+  simulator: {integration_scheme: runge_kutta2, max_step_size: 0.01, use_error_control: false, accuracy: 0.0001}

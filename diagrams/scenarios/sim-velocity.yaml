@@ -18,3 +18,7 @@ robot:
 sim:
   duration_s: 20.0
   control_start_s: 1.0
+  # The ideal velocity base (servo_lag_s 0) integrates pose' = u, u constant between the
+  # controller's events, at which every step ends: explicit Euler is exact (to rounding) and
+  # costs one derivative a step (error-controlled RK3: three). tests/test_integration_exactness.py.
+  simulator: {integration_scheme: explicit_euler, max_step_size: 0.01, use_error_control: false, accuracy: 0.0001}
