@@ -152,7 +152,6 @@ OSQP_SETTINGS = dict(
 # the session-1 two stages (1e-3, 1e-6) 139, at the same first-command accuracy against
 # Clarabel (BENCHMARKS.md).
 OSQP_EPS_LADDER = (1e-3, 1e-4, 1e-5)
-OSQP_FIRST_EPS = OSQP_EPS_LADDER  # the name session-1 code and benchmarks use
 # A polish is accepted only if it satisfies every row to this (and the dual residual to the
 # final eps): a right active set is met to rounding (median 6e-17 on closed-loop steps), so
 # this turns away only wrong active sets, whose small violations would otherwise carry into
@@ -427,7 +426,7 @@ class FollowerMpc(_CommandSystemBase):
             self._options = osqp_options(self._solver.id())
             if solver_name == "osqp_persistent":
                 self._persistent = _PersistentOsqp.from_program(self._prog, self._u, self._N,
-                                                                first_eps=OSQP_FIRST_EPS)
+                                                                first_eps=OSQP_EPS_LADDER)
 
     @property
     def qp(self) -> MpcQp:
