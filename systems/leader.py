@@ -761,6 +761,8 @@ class WaltzLeader(LeafSystem):
         }
         self._table = np.ascontiguousarray(np.hstack([np.asarray(columns[name], dtype=float)
                                                       for name in PORT_NAMES]))
+        if self._table.shape[1] != SAMPLE_SIZE:  # PORT_SLICES' sizes are the motion's columns
+            raise ValueError(f"leader table has {self._table.shape[1]} columns, PORT_SLICES {SAMPLE_SIZE}")
         self._phase_rows = PORT_SLICES["phase"]
         self._sample_cache = self.DeclareCacheEntry(
             "sample", ValueProducer(allocate=AbstractValue.Make(np.zeros(SAMPLE_SIZE)).Clone,

@@ -148,9 +148,9 @@ OSQP_SETTINGS = dict(
 # go on from that iterate to 1e-4 and polish again, then 1e-5, then the final eps. Every
 # answer is either a polished active-set solution within the final eps or a final-eps ADMM
 # solution, as a single solve at that eps would give. On 1900 closed-loop steps of
-# sim-velocity this takes 99 iterations a step on average where one stage takes 177 and
-# the session-1 two stages (1e-3, 1e-6) 139, at the same first-command accuracy against
-# Clarabel (BENCHMARKS.md).
+# sim-velocity (cost scale 100) this takes 99 iterations a step on average where one stage
+# takes 177 and the session-1 two stages (1e-3, 1e-6) 139 (83 with COST_SCALE 1000), at the
+# same first-command accuracy against Clarabel (BENCHMARKS.md).
 OSQP_EPS_LADDER = (1e-3, 1e-4, 1e-5)
 # A polish is accepted only if it satisfies every row to this (and the dual residual to the
 # final eps): a right active set is met to rounding (median 6e-17 on closed-loop steps), so
@@ -320,9 +320,9 @@ class FollowerMpc(_CommandSystemBase):
     both solvers'. The program's cost is the paper's times a positive constant
     (`COST_SCALE`), which leaves the minimizer unchanged; its bounds are the paper's shrunk
     by 1-10 ppm along the horizon (`BOUND_BACKOFF`), so that solver rounding never carries a
-    sent command outside the true bounds, onto which the command is clipped. The persistent workspace's warm
-    start is the only memory outside the Context: it changes a solution only within the
-    solver tolerance.
+    sent command outside the true bounds, onto which the command is clipped. The persistent
+    workspace's warm start is the only memory outside the Context: it changes a solution
+    only within the solver tolerance.
 
     The update's vectors come from precomputed affine maps (`mpc_qp.AffineUpdate`) into
     preallocated buffers; on the persistent path the program's coefficients are written only
