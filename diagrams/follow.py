@@ -14,9 +14,10 @@ from typing import Dict
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
 
+from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import add_estimator
-from systems.leader import PORT_SLICES, WaltzLeader, add_leader
+from systems.leader import PORT_SLICES, add_leader
 from systems.lrf import add_sensor
 from systems.mpc import add_controller
 from systems.omnibase import add_omnibase
@@ -71,11 +72,11 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         (diagram, handles): the Diagram named "FollowDiagram" and a FollowHandles.
     """
     builder = DiagramBuilder()
-    leader = add_leader(builder, config)
-    sensor = add_sensor(builder, config)
-    estimator = add_estimator(builder, config)
-    controller = add_controller(builder, config)
-    base = add_omnibase(builder, config)
+    leader = add_leader(builder, **params.leader_params(config))
+    sensor = add_sensor(builder, **params.sensor_params(config))
+    estimator = add_estimator(builder, params.estimator_params(config))
+    controller = add_controller(builder, params.controller_params(config))
+    base = add_omnibase(builder, **params.base_params(config))
 
     connect = builder.Connect
     for name in ("waist_pose", "left_foot", "right_foot"):
@@ -99,7 +100,7 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
     if log:
         ports, start, sample_start = [], 0, None
         for log_name, (block, port) in signals.items():
-            if block == "leader" and isinstance(leader, WaltzLeader):
+            if block == "leader":
                 if sample_start is None:  # the leader's `sample` port, once, for all its signals
                     ports.append(leader.GetOutputPort("sample"))
                     sample_start, start = start, start + ports[-1].size()

@@ -20,6 +20,14 @@ import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
+# The sections that configure one block are defined beside the block (the scenario composes them).
+from systems.estimator import EstimatorConfig
+from systems.faults import FaultConfig
+from systems.leader import LeaderConfig, LeaderVariabilityConfig
+from systems.lipm import DancerParams
+from systems.lrf import SensorConfig, SensorNoiseConfig
+from systems.lrf_scan_sensor import LrfSensorConfig
+
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 
@@ -43,230 +51,22 @@ class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the file and the problem."""
 
 
-@dataclasses.dataclass
-class DancerConfig:
-    """The estimator's nominal dancer model (paper Table III)."""
-
-    m: float = 55.0  # [kg] Table III
-    m_s: float = 10.0  # [kg] Table III
-    I: float = 2.5  # [kg m^2] Table III
-    z_c: float = 0.9  # [m] Table III
-    g: float = 9.81  # [m/s^2]
 
 
-@dataclasses.dataclass
-class LeaderBodyConfig:
-    """The truth leader's own body, deliberately not the estimator's Table III values."""
-
-    m: float = 62.0  # [kg] main body mass
-    m_s: float = 9.0  # [kg] one leg
-    I: float = 2.9  # [kg m^2] yaw inertia
-    z_c: float = 0.95  # [m] CoM height
-    g: float = 9.81  # [m/s^2]
 
 
-@dataclasses.dataclass
-class LeaderVariabilityConfig:
-    """Seeded human variability of the truth leader."""
-
-    timing_jitter: float = 0.04  # relative std of each step's duration
-    step_length_spread: float = 0.06  # relative std of each step's length
-    param_spread: float = 0.05  # relative std of the body parameters, drawn once per run
 
 
-@dataclasses.dataclass
-class LeaderConfig:
-    """The truth leader: body, choreography, tempo, variability.
-
-    `routine` names waltz figures, danced in order along the line of dance.
-    """
-
-    body: LeaderBodyConfig = dataclasses.field(default_factory=LeaderBodyConfig)
-    routine: List[str] = dataclasses.field(
-        default_factory=lambda: [
-            "closed_change_forward",
-            "natural_turn",
-            "closed_change_forward",
-            "reverse_turn",
-            "box_step",
-            "closed_change_backward",
-        ]
-    )
-    tempo_bpm: float = 29.0  # bars per minute, slow waltz 28-30; three steps a bar
-    step_length_m: float = 0.45  # nominal length of a full forward step
-    # Share of each step spent in weight transfer (double support). Human gait: two double
-    # supports of ~10 % of the gait cycle each at normal speed, i.e. ~20 % of each step (J. Perry,
-    # J. Burnfield, "Gait Analysis: Normal and Pathological Function", 2nd ed., 2010), longer
-    # as walking slows (C. Kirtley, M. Whittle, R. Jefferson, "Influence of walking speed on gait
-    # parameters", J. Biomed. Eng. 7:282, 1985); a slow waltz (~0.35 m/s mean pace here) is
-    # slower than slow walking: 0.25.
-    double_support_fraction: float = 0.25
-    # Beats standing in hold before the first step (the weight shifts onto the first stance
-    # foot over the last of them). One bar (3): dancers start on the first beat of a bar.
-    preparation_beats: float = 3.0
-    variability: LeaderVariabilityConfig = dataclasses.field(
-        default_factory=LeaderVariabilityConfig
-    )
-    seed: Optional[int] = None  # None: use sim.seed
-    start_pose: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])  # x m, y m, deg
 
 
-@dataclasses.dataclass
-class SensorNoiseConfig:
-    """Gaussian (white) measurement noise of the sensor.
-
-    Defaults: optical motion capture, what the paper's simulation used (Sect. V). Merriaux et
-    al., "A Study of Vicon System Positioning Performance", Sensors 17(7):1591, 2017, measured
-    a static mean absolute error of 0.15 mm with a variability (the sample-to-sample jitter,
-    what white noise models) below 0.025 mm, and a dynamic error below 2 mm. The white jitter
-    of a body point built from a few markers in motion is taken at four times the static
-    variability: 0.1 mm for the waist, 0.2 mm for a foot (fewer, smaller markers on a moving
-    shoe); the heading from markers about 0.25 m apart across the pelvis (the two iliac
-    spines): atan(sqrt(2) 0.1 mm / 0.25 m) = 0.03 deg. Not modelled: the slowly varying part of
-    the dynamic error (< 2 mm, calibration and soft tissue), which moves the tracked frame by
-    at most that much. The closed loop is sensitive to the white part: with 0.2 mm / 0.06 deg
-    the error exceeds 1 cm at a few support transitions, with 0.5 mm / 0.2 deg often (see
-    tests/test_closed_loop.py and the report of issue 4). The robot's own sensors of the
-    experiment (laser range finders, Sect. VI) are much noisier: `sensor.kind: lrf_scan`.
-    """
-
-    waist_position_std_m: float = 0.0001  # 4 x the Vicon static variability (Merriaux et al. 2017)
-    waist_heading_std_deg: float = 0.03  # 0.1 mm over a 0.25 m marker baseline
-    foot_position_std_m: float = 0.0002  # 8 x the Vicon static variability (Merriaux et al. 2017)
 
 
-@dataclasses.dataclass
-class LrfSensorConfig:
-    """The `lrf_scan` sensor (Sect. VI): four Hokuyo scanners on the robot, perception on them.
-
-    Mounts are flat lists of (x m, y m, yaw deg) triples in the robot frame (which follows
-    p_h; the leader stands at about (-d, 0) and the scanners look along -x, yaw 180 deg);
-    see systems/lrf_scan.py (`LrfMountConfig`, `LeaderBody`, `ScannerParams`) and
-    systems/lrf_scan_sensor.py. Waist and leg sizes are the truth leader's; the perception
-    keeps its nominal prior.
-    """
-
-    waist_mounts: List[float] = dataclasses.field(
-        default_factory=lambda: [-0.08, 0.12, 180.0, -0.08, -0.12, 180.0])  # (x m, y m, yaw deg) each
-    leg_mounts: List[float] = dataclasses.field(
-        default_factory=lambda: [0.0, 0.22, 180.0, 0.0, -0.22, 180.0])  # (x m, y m, yaw deg) each
-    waist_depth_m: float = 0.25  # truth waist section, along the heading (ANSUR II male, rounded)
-    waist_breadth_m: float = 0.32  # across the heading
-    leg_radius_m: float = 0.04  # lower leg at the leg scanners' height
-    range_noise_scale: float = 1.0  # times the datasheet-derived range noise (0 = ideal ranges)
-    dropout_probability: float = 0.002  # random low-intensity error return per hit beam
-    # Perception: constant-velocity Kalman smoothing of the fitted waist pose, white-acceleration
-    # std per axis (m/s^2, m/s^2, deg/s^2); zeros = off (the raw per-scan fit).
-    waist_filter_accel_std: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
-@dataclasses.dataclass
-class FaultConfig:
-    """One injected sensor fault (issue 8; systems/faults.py applies it), active over
-    [start_s, start_s + duration_s) of simulated time.
-
-    kind and the meaning of `size`:
-      - dropout: the sensor reports valid = 0 (bursts up to 0.3 s); size unused.
-      - spurious: a share `size` (0..1] of every beam replaced by a random range in
-        [DMIN, DMAX] (sensor.kind lrf_scan only).
-      - occlusion: the leg `leg` ("left" / "right") is removed from the ray casting
-        (lrf_scan; in mocap its measured foot is held at its last value and valid = 0).
-      - delay: the measurement is the truth of `size` seconds ago (stamped now).
-      - heading_flip: the measured heading is offset by `size` degrees (default 180).
-      - outlier: the measured waist position is offset by `size` metres along x.
-      - garbage: NaN in every measured value with valid = 1.
-    Applied at the controller (systems/mpc.py), not the sensor:
-      - solver_fail: every QP answer discarded (as when OSQP hits its iteration cap and the
-        Clarabel retry fails too): the MPC brakes (MpcQp.brake_command) and counts it.
-      - nan_target: NaN in the MPC's predicted target.
-    """
-
-    kind: str = "dropout"
-    start_s: float = 0.0
-    duration_s: float = 0.1
-    size: float = 0.0
-    leg: str = "left"  # occlusion only
 
 
-@dataclasses.dataclass
-class SensorConfig:
-    """What the robot sees of the leader."""
-
-    kind: str = "mocap"  # "mocap" or "lrf_scan"
-    period_s: float = 0.01
-    offset_s: float = 0.0
-    noise: SensorNoiseConfig = dataclasses.field(default_factory=SensorNoiseConfig)
-    lrf: LrfSensorConfig = dataclasses.field(default_factory=LrfSensorConfig)  # kind lrf_scan only
-    faults: List[FaultConfig] = dataclasses.field(default_factory=list)  # injected faults (issue 8)
 
 
-@dataclasses.dataclass
-class EstimatorConfig:
-    """EKF, double-support filter, phase detection and predictor (Sect. III)."""
-
-    # Process noise standard deviations, paper Table I.
-    process_std: List[float] = dataclasses.field(
-        default_factory=lambda: [0.0040, 0.0216, 0.0016, 0.0198, 4.1196, 10.3591]
-    )  # x m, xdot m/s, y m, ydot m/s, theta deg, thetadot deg/s (Table I)
-    # Measurement noise standard deviations of the pseudo-measured state.
-    measurement_std: List[float] = dataclasses.field(
-        default_factory=lambda: [0.003, 0.03, 0.003, 0.03, 1.0, 10.0]
-    )  # same units as process_std
-    # Filtered differentiation of measured positions (two cascaded first-order low-passes):
-    # the swing foot's velocity in the predictor, and the waist's if velocity_method is "filtered".
-    velocity_cutoff_hz: float = 8.0
-    # The same for the phase detector's foot speeds. With 0.2 mm foot noise a still foot's
-    # speed stays below 0.022 m/s (99.9 %) at 12 Hz, with ~23 ms of lag (8 Hz: 0.012 m/s, 40 ms;
-    # 20 Hz: 0.04 m/s, 16 ms). Chosen on seeds 1-5: 20 Hz agrees best with the truth (0.947)
-    # but the loop is worse (max error 0.8-1.05 cm against 0.4-0.56 cm at 8-12 Hz): landing
-    # seen late keeps (4) on into the first part of the weight transfer, which predicts it
-    # better than the double support's constant velocity.
-    phase_cutoff_hz: float = 12.0
-    # Velocity pseudo-measurements of the waist: "filtered" (above), "polyfit" (causal
-    # least-squares parabola through the last velocity_window samples, no lag at constant
-    # acceleration) or "kalman" (below; no lag at constant acceleration, least noise).
-    velocity_method: str = "kalman"
-    velocity_window: int = 15  # samples of the polyfit window
-    # "kalman": a constant-acceleration Kalman filter per axis of the measured waist pose, its
-    # position the (low-passed) pose and its velocity the velocity pseudo-measurement.
-    # Its white jerk (the bandwidth; chosen on seeds 1-5: 2.5-10 m/s^3 give the same loop) and
-    # the measurement noise it assumes (the sensor's defaults).
-    pose_filter_jerk_std: List[float] = dataclasses.field(default_factory=lambda: [5.0, 5.0, 115.0])  # m/s^3, m/s^3, deg/s^3
-    pose_filter_noise_std: List[float] = dataclasses.field(default_factory=lambda: [0.0001, 0.0001, 0.03])  # m, m, deg
-    # Predict to the controller's times (sample + controller.offset_s - sensor.offset_s + j dt)
-    # instead of sample + j dt: the 2 ms sensor-to-command latency compensated. Off: measured
-    # on seeds 1-10 (sim-velocity, 20 s), on lowers the settled RMS error a little (1.1 against
-    # 1.3 mm) but the rare excursions of the almost greedy MPC grow (worst error after 2 s
-    # 1.01 against 0.66 cm, mean of the per-seed maxima 0.57 against 0.44 cm).
-    compensate_latency: bool = False
-    lowpass_cutoff_hz: float = 6.0  # double-support low-pass of the measured pose
-    # Phase-detection thresholds, above the still-foot speed noise (see phase_cutoff_hz):
-    # chosen on seeds 1-5 (agreement with the truth 0.925 at 12 Hz; with 0.25 / 0.12 m/s, the
-    # values for 3 mm foot noise, lift-off is seen ~70 ms late: 0.87).
-    swing_speed_on_mps: float = 0.05  # a foot faster than this starts swinging
-    swing_speed_off_mps: float = 0.035  # a swinging foot slower than this has landed
-    # Lift-off from the rhythm (systems/phase.py): the double support's length, last landing
-    # seen to the swing's start dated from the foot's displacement, is learned; when a double
-    # support has lasted as long, the foot that did not take the weight is reported lifting
-    # off (withdrawn if it does not reach swing_speed_on_mps within 0.1 s). Agreement with the
-    # truth on seeds 1-5 (sim-velocity, sensor noise): 0.962-0.968 against 0.925-0.930 with
-    # speed alone, whose lift-off is ~4 samples late (the swing starts from rest, minimum
-    # jerk); landings unchanged. Model (4) still starts when the swing reaches swing speed
-    # (`PhaseDetector.swing_confirmed`), so the loop and Table II are bit for bit those of
-    # speed alone. Started at the reported lift-off, (4) made them worse (measured on the
-    # Done-when runs: sim-acceleration seed 0 RMS from 2 s 2.15 against 1.63 mm with a 15 mm
-    # excursion at 9.7 s; Table II heading at 0.1 s 0.252 against 0.243 deg, seed 0); likely
-    # its CoP at the stance foot's centre, wrong while the leader's CoP is still at the heel.
-    lift_off_from_rhythm: bool = True
-    # Lift-off also when a foot at rest is farther than this from its settled (averaged)
-    # position; 0 = off. 0.8 mm (4 x the foot noise) on seeds 1-5: 0.941 alone (lift-off ~3
-    # samples late; the foot moves < 0.3 mm in the first 10 ms), no gain with the rhythm.
-    lift_off_displacement_m: float = 0.0
-    offset_s: float = 0.001  # event offset after the sensor's sample
-    # "paper": N steps of (4) in single support, the dancer assumed to stay in it (Sect. III-B);
-    # "phase_aware": (4) until the single support's expected end, then constant velocity
-    # (an extension of this implementation, not the paper's).
-    predictor: str = "paper"
 
 
 @dataclasses.dataclass
@@ -330,7 +130,7 @@ class ScenarioConfig:
     """A whole scenario: every section of the follow diagram."""
 
     name: str = "unnamed"
-    dancer: DancerConfig = dataclasses.field(default_factory=DancerConfig)
+    dancer: DancerParams = dataclasses.field(default_factory=DancerParams)  # Table III
     leader: LeaderConfig = dataclasses.field(default_factory=LeaderConfig)
     sensor: SensorConfig = dataclasses.field(default_factory=SensorConfig)
     estimator: EstimatorConfig = dataclasses.field(default_factory=EstimatorConfig)

@@ -57,16 +57,18 @@ element arrays); only the EKF's 6x6 covariance is numpy, updated in place in the
 tests/test_estimator_equivalence.py checks this code against matrix-form references.
 """
 
-from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import struct
 
+from typing import List
+
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from diagrams.scenario import ScenarioConfig
+
 from systems import faults, lipm
 from systems.lipm import TH, THD, XD, YD, DancerParams, X, Y
 from systems.phase import (LEFT, FilteredDifferentiator, KalmanDifferentiator, PhaseDetector, PolynomialDifferentiator,
@@ -77,6 +79,75 @@ WAIST_DIFF_ORDER = 2
 PREDICTORS = ("paper", "phase_aware")
 # Model-based compensation of the differentiator's lag in the velocity pseudo-measurements.
 LAG_COMPENSATION = False
+
+
+@dataclasses.dataclass
+class EstimatorConfig:
+    """EKF, double-support filter, phase detection and predictor (Sect. III)."""
+
+    # Process noise standard deviations, paper Table I.
+    process_std: List[float] = dataclasses.field(
+        default_factory=lambda: [0.0040, 0.0216, 0.0016, 0.0198, 4.1196, 10.3591]
+    )  # x m, xdot m/s, y m, ydot m/s, theta deg, thetadot deg/s (Table I)
+    # Measurement noise standard deviations of the pseudo-measured state.
+    measurement_std: List[float] = dataclasses.field(
+        default_factory=lambda: [0.003, 0.03, 0.003, 0.03, 1.0, 10.0]
+    )  # same units as process_std
+    # Filtered differentiation of measured positions (two cascaded first-order low-passes):
+    # the swing foot's velocity in the predictor, and the waist's if velocity_method is "filtered".
+    velocity_cutoff_hz: float = 8.0
+    # The same for the phase detector's foot speeds. With 0.2 mm foot noise a still foot's
+    # speed stays below 0.022 m/s (99.9 %) at 12 Hz, with ~23 ms of lag (8 Hz: 0.012 m/s, 40 ms;
+    # 20 Hz: 0.04 m/s, 16 ms). Chosen on seeds 1-5: 20 Hz agrees best with the truth (0.947)
+    # but the loop is worse (max error 0.8-1.05 cm against 0.4-0.56 cm at 8-12 Hz): landing
+    # seen late keeps (4) on into the first part of the weight transfer, which predicts it
+    # better than the double support's constant velocity.
+    phase_cutoff_hz: float = 12.0
+    # Velocity pseudo-measurements of the waist: "filtered" (above), "polyfit" (causal
+    # least-squares parabola through the last velocity_window samples, no lag at constant
+    # acceleration) or "kalman" (below; no lag at constant acceleration, least noise).
+    velocity_method: str = "kalman"
+    velocity_window: int = 15  # samples of the polyfit window
+    # "kalman": a constant-acceleration Kalman filter per axis of the measured waist pose, its
+    # position the (low-passed) pose and its velocity the velocity pseudo-measurement.
+    # Its white jerk (the bandwidth; chosen on seeds 1-5: 2.5-10 m/s^3 give the same loop) and
+    # the measurement noise it assumes (the sensor's defaults).
+    pose_filter_jerk_std: List[float] = dataclasses.field(default_factory=lambda: [5.0, 5.0, 115.0])  # m/s^3, m/s^3, deg/s^3
+    pose_filter_noise_std: List[float] = dataclasses.field(default_factory=lambda: [0.0001, 0.0001, 0.03])  # m, m, deg
+    # Predict to the controller's times (sample + controller.offset_s - sensor.offset_s + j dt)
+    # instead of sample + j dt: the 2 ms sensor-to-command latency compensated. Off: measured
+    # on seeds 1-10 (sim-velocity, 20 s), on lowers the settled RMS error a little (1.1 against
+    # 1.3 mm) but the rare excursions of the almost greedy MPC grow (worst error after 2 s
+    # 1.01 against 0.66 cm, mean of the per-seed maxima 0.57 against 0.44 cm).
+    compensate_latency: bool = False
+    lowpass_cutoff_hz: float = 6.0  # double-support low-pass of the measured pose
+    # Phase-detection thresholds, above the still-foot speed noise (see phase_cutoff_hz):
+    # chosen on seeds 1-5 (agreement with the truth 0.925 at 12 Hz; with 0.25 / 0.12 m/s, the
+    # values for 3 mm foot noise, lift-off is seen ~70 ms late: 0.87).
+    swing_speed_on_mps: float = 0.05  # a foot faster than this starts swinging
+    swing_speed_off_mps: float = 0.035  # a swinging foot slower than this has landed
+    # Lift-off from the rhythm (systems/phase.py): the double support's length, last landing
+    # seen to the swing's start dated from the foot's displacement, is learned; when a double
+    # support has lasted as long, the foot that did not take the weight is reported lifting
+    # off (withdrawn if it does not reach swing_speed_on_mps within 0.1 s). Agreement with the
+    # truth on seeds 1-5 (sim-velocity, sensor noise): 0.962-0.968 against 0.925-0.930 with
+    # speed alone, whose lift-off is ~4 samples late (the swing starts from rest, minimum
+    # jerk); landings unchanged. Model (4) still starts when the swing reaches swing speed
+    # (`PhaseDetector.swing_confirmed`), so the loop and Table II are bit for bit those of
+    # speed alone. Started at the reported lift-off, (4) made them worse (measured on the
+    # Done-when runs: sim-acceleration seed 0 RMS from 2 s 2.15 against 1.63 mm with a 15 mm
+    # excursion at 9.7 s; Table II heading at 0.1 s 0.252 against 0.243 deg, seed 0); likely
+    # its CoP at the stance foot's centre, wrong while the leader's CoP is still at the heel.
+    lift_off_from_rhythm: bool = True
+    # Lift-off also when a foot at rest is farther than this from its settled (averaged)
+    # position; 0 = off. 0.8 mm (4 x the foot noise) on seeds 1-5: 0.941 alone (lift-off ~3
+    # samples late; the foot moves < 0.3 mm in the first 10 ms), no gain with the rhythm.
+    lift_off_displacement_m: float = 0.0
+    offset_s: float = 0.001  # event offset after the sensor's sample
+    # "paper": N steps of (4) in single support, the dancer assumed to stay in it (Sect. III-B);
+    # "phase_aware": (4) until the single support's expected end, then constant velocity
+    # (an extension of this implementation, not the paper's).
+    predictor: str = "paper"
 
 try:  # the LAPACK gufunc behind np.linalg.solve, without its per-call wrapper (same result)
     from numpy.linalg import _umath_linalg
@@ -98,7 +169,7 @@ def _unwrap_near(angle: float, reference: float) -> float:
     return reference + (math.pi - (math.pi - (angle - reference)) % (2.0 * math.pi))
 
 
-def dancer_params(config: ScenarioConfig) -> DancerParams:
+def dancer_params(config: "ScenarioConfig") -> DancerParams:
     """The estimator's nominal model (config.dancer, Table III)."""
     d = config.dancer
     return DancerParams(m=d.m, m_s=d.m_s, I=d.I, z_c=d.z_c, g=d.g)
@@ -369,7 +440,7 @@ class EstimatorCore:
     outputs above, ... are array copies of them.
     """
 
-    def __init__(self, config: ScenarioConfig, N: int | None = None, keep_baseline: bool = False,
+    def __init__(self, config: "ScenarioConfig", N: int | None = None, keep_baseline: bool = False,
                  predictor: str | None = None, lag_compensation: bool | None = None,
                  compensate_latency: bool | None = None):
         est = config.estimator
@@ -765,7 +836,7 @@ class EstimatorCore:
         self._write_baseline_targets.write(*targets)
 
 
-def run_core(config: ScenarioConfig, t, waist, feet, valid=None, N=None, keep_baseline=True, predictor=None,
+def run_core(config: "ScenarioConfig", t, waist, feet, valid=None, N=None, keep_baseline=True, predictor=None,
              compensate_latency=False):
     """Runs an EstimatorCore over a sampled measurement stream, one tick per sample.
 
@@ -826,7 +897,7 @@ class DancerEstimator(LeafSystem):
     (each output is a state output port) and the rest (`state_vector(context)` joins them).
     """
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: "ScenarioConfig"):
         super().__init__()
         self.set_name("DancerEstimator")
         self._core = EstimatorCore(config)
@@ -883,6 +954,6 @@ class DancerEstimator(LeafSystem):
         self._synced_version = core._version
 
 
-def add_estimator(builder, config: ScenarioConfig) -> DancerEstimator:
+def add_estimator(builder, config: "ScenarioConfig") -> DancerEstimator:
     """Adds the DancerEstimator to a DiagramBuilder (ports left to the caller to connect)."""
     return builder.AddSystem(DancerEstimator(config))

@@ -39,8 +39,8 @@ at the first valid sample after a dropout (no state is reset), a spike shorter t
 within `RECOVERY_BOUND_S` after the fault ends.
 """
 
-from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Iterable, List, Optional
 
@@ -61,6 +61,34 @@ RECOVERY_BOUND_S = 2.5
 # Layout of the estimator's gate slice.
 GATE_SIZE = 4  # [last seen sample time, time the estimate refers to, rejected, flips resolved]
 _FAR = 1.0e3  # an occluded leg's circle is moved this far away (beyond every scanner's DMAX)
+
+
+@dataclasses.dataclass
+class FaultConfig:
+    """One injected sensor fault (issue 8; systems/faults.py applies it), active over
+    [start_s, start_s + duration_s) of simulated time.
+
+    kind and the meaning of `size`:
+      - dropout: the sensor reports valid = 0 (bursts up to 0.3 s); size unused.
+      - spurious: a share `size` (0..1] of every beam replaced by a random range in
+        [DMIN, DMAX] (sensor.kind lrf_scan only).
+      - occlusion: the leg `leg` ("left" / "right") is removed from the ray casting
+        (lrf_scan; in mocap its measured foot is held at its last value and valid = 0).
+      - delay: the measurement is the truth of `size` seconds ago (stamped now).
+      - heading_flip: the measured heading is offset by `size` degrees (default 180).
+      - outlier: the measured waist position is offset by `size` metres along x.
+      - garbage: NaN in every measured value with valid = 1.
+    Applied at the controller (systems/mpc.py), not the sensor:
+      - solver_fail: every QP answer discarded (as when OSQP hits its iteration cap and the
+        Clarabel retry fails too): the MPC brakes (MpcQp.brake_command) and counts it.
+      - nan_target: NaN in the MPC's predicted target.
+    """
+
+    kind: str = "dropout"
+    start_s: float = 0.0
+    duration_s: float = 0.1
+    size: float = 0.0
+    leg: str = "left"  # occlusion only
 
 
 def active(faults: Iterable, t: float, kind: Optional[str] = None) -> List:

@@ -89,11 +89,10 @@ Conventions
   CSV; the 3D-LIPM keeps the CoM at z_c.
 """
 
-from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -116,6 +115,63 @@ TAIL_S = 3.0  # motion planned beyond the requested duration (the DCM end condit
 # Half-width of the kernel that smooths the heading [s]: the body prepares a turn a little
 # before the step that turns and finishes it a little after (about half a beat of slow waltz).
 HEADING_SMOOTHING_S = 0.3
+
+
+# The truth leader's own body, deliberately not the estimator's Table III values.
+LEADER_BODY = lipm.DancerParams(
+    m=62.0,  # [kg] main body mass
+    m_s=9.0,  # [kg] one leg
+    I=2.9,  # [kg m^2] yaw inertia
+    z_c=0.95,  # [m] CoM height
+    g=9.81,  # [m/s^2]
+)
+
+
+@dataclasses.dataclass
+class LeaderVariabilityConfig:
+    """Seeded human variability of the truth leader."""
+
+    timing_jitter: float = 0.04  # relative std of each step's duration
+    step_length_spread: float = 0.06  # relative std of each step's length
+    param_spread: float = 0.05  # relative std of the body parameters, drawn once per run
+
+
+@dataclasses.dataclass
+class LeaderConfig:
+    """The truth leader: body, choreography, tempo, variability.
+
+    `routine` names waltz figures, danced in order along the line of dance.
+    """
+
+    body: lipm.DancerParams = dataclasses.field(default_factory=lambda: dataclasses.replace(LEADER_BODY))
+    routine: List[str] = dataclasses.field(
+        default_factory=lambda: [
+            "closed_change_forward",
+            "natural_turn",
+            "closed_change_forward",
+            "reverse_turn",
+            "box_step",
+            "closed_change_backward",
+        ]
+    )
+    tempo_bpm: float = 29.0  # bars per minute, slow waltz 28-30; three steps a bar
+    step_length_m: float = 0.45  # nominal length of a full forward step
+    # Share of each step spent in weight transfer (double support). Human gait: two double
+    # supports of ~10 % of the gait cycle each at normal speed, i.e. ~20 % of each step (J. Perry,
+    # J. Burnfield, "Gait Analysis: Normal and Pathological Function", 2nd ed., 2010), longer
+    # as walking slows (C. Kirtley, M. Whittle, R. Jefferson, "Influence of walking speed on gait
+    # parameters", J. Biomed. Eng. 7:282, 1985); a slow waltz (~0.35 m/s mean pace here) is
+    # slower than slow walking: 0.25.
+    double_support_fraction: float = 0.25
+    # Beats standing in hold before the first step (the weight shifts onto the first stance
+    # foot over the last of them). One bar (3): dancers start on the first beat of a bar.
+    preparation_beats: float = 3.0
+    variability: LeaderVariabilityConfig = dataclasses.field(
+        default_factory=LeaderVariabilityConfig
+    )
+    seed: Optional[int] = None  # None: use sim.seed
+    start_pose: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])  # x m, y m, deg
+
 
 
 @dataclasses.dataclass
@@ -818,13 +874,18 @@ class WaltzLeader(LeafSystem):
 LEADER_MARGIN_S = 1.0  # motion generated beyond sim.duration_s
 
 
-def add_leader(builder, config) -> WaltzLeader:
-    """Adds the scenario's truth leader to a DiagramBuilder.
+def add_leader(builder, leader_config: LeaderConfig, *, seed: int, duration_s: float, d: float) -> WaltzLeader:
+    """Adds a truth leader dancing `leader_config` to a DiagramBuilder.
 
-    Uses config.leader, config.leader_seed, config.controller.d, and generates motion for
-    config.sim.duration_s + LEADER_MARGIN_S.
+    Args:
+        builder: the DiagramBuilder.
+        leader_config: the leader's body, routine, tempo and variability.
+        seed: the leader's seed (timing, step length and body spread).
+        duration_s: motion is generated for this long plus LEADER_MARGIN_S [s].
+        d: distance of the tracked frame ahead of the waist [m].
+
+    Returns:
+        The WaltzLeader block.
     """
-    motion = generate_leader_motion(
-        config.leader, config.leader_seed, duration_s=config.sim.duration_s + LEADER_MARGIN_S
-    )
-    return builder.AddSystem(WaltzLeader(motion, config.controller.d))
+    motion = generate_leader_motion(leader_config, seed, duration_s=duration_s + LEADER_MARGIN_S)
+    return builder.AddSystem(WaltzLeader(motion, d))

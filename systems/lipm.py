@@ -22,7 +22,6 @@ what `discretize` uses (checked against scipy.linalg.expm in tests/test_lipm.py)
 All frame changes between W and the CoP frame live in this module and nowhere else.
 """
 
-from __future__ import annotations
 
 import dataclasses
 

@@ -27,9 +27,10 @@ Pure functions (`measure_mocap`, `sample_times`, `sample_motion`) carry the math
 analysis can produce the same measurement stream without a Drake simulation.
 """
 
-from __future__ import annotations
 
+import dataclasses
 import math
+from typing import List
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -37,7 +38,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import RandomSource
 
-from diagrams.scenario import ScenarioConfig, SensorConfig, SensorNoiseConfig
+from systems.faults import FaultConfig
+from systems.lrf_scan_sensor import LrfSensorConfig
 from systems import faults as _faults
 
 # Order of the noise vector: waist x, y, heading; left foot x, y; right foot x, y.
@@ -48,6 +50,42 @@ _WAIST = slice(0, 3)
 _FEET = slice(3, 7)
 _STATUS = slice(7, 9)
 _STATE_SIZE = 9
+
+
+@dataclasses.dataclass
+class SensorNoiseConfig:
+    """Gaussian (white) measurement noise of the sensor.
+
+    Defaults: optical motion capture, what the paper's simulation used (Sect. V). Merriaux et
+    al., "A Study of Vicon System Positioning Performance", Sensors 17(7):1591, 2017, measured
+    a static mean absolute error of 0.15 mm with a variability (the sample-to-sample jitter,
+    what white noise models) below 0.025 mm, and a dynamic error below 2 mm. The white jitter
+    of a body point built from a few markers in motion is taken at four times the static
+    variability: 0.1 mm for the waist, 0.2 mm for a foot (fewer, smaller markers on a moving
+    shoe); the heading from markers about 0.25 m apart across the pelvis (the two iliac
+    spines): atan(sqrt(2) 0.1 mm / 0.25 m) = 0.03 deg. Not modelled: the slowly varying part of
+    the dynamic error (< 2 mm, calibration and soft tissue), which moves the tracked frame by
+    at most that much. The closed loop is sensitive to the white part: with 0.2 mm / 0.06 deg
+    the error exceeds 1 cm at a few support transitions, with 0.5 mm / 0.2 deg often (see
+    tests/test_closed_loop.py and the report of issue 4). The robot's own sensors of the
+    experiment (laser range finders, Sect. VI) are much noisier: `sensor.kind: lrf_scan`.
+    """
+
+    waist_position_std_m: float = 0.0001  # 4 x the Vicon static variability (Merriaux et al. 2017)
+    waist_heading_std_deg: float = 0.03  # 0.1 mm over a 0.25 m marker baseline
+    foot_position_std_m: float = 0.0002  # 8 x the Vicon static variability (Merriaux et al. 2017)
+
+
+@dataclasses.dataclass
+class SensorConfig:
+    """What the robot sees of the leader."""
+
+    kind: str = "mocap"  # "mocap" or "lrf_scan"
+    period_s: float = 0.01
+    offset_s: float = 0.0
+    noise: SensorNoiseConfig = dataclasses.field(default_factory=SensorNoiseConfig)
+    lrf: LrfSensorConfig = dataclasses.field(default_factory=LrfSensorConfig)  # kind lrf_scan only
+    faults: List[FaultConfig] = dataclasses.field(default_factory=list)  # injected faults (issue 8)
 
 
 def noise_std_vector(noise: SensorNoiseConfig) -> np.ndarray:
@@ -231,16 +269,25 @@ class LrfSensor(LeafSystem):
         return values
 
 
-def add_sensor(builder, config: ScenarioConfig) -> LrfSensor:
-    """Adds the LrfSensor and its noise source (a RandomSource named "LrfSensorNoise",
-    re-seeded by `SetRandomContext`) to a DiagramBuilder. Returns the sensor.
-    For sensor.kind lrf_scan: `systems.lrf_scan_sensor.add_lrf_scan_sensor`."""
-    if config.sensor.kind == "lrf_scan":
+def add_sensor(builder, sensor_config: SensorConfig, seed: int = 0) -> LrfSensor:
+    """Adds the sensor of `sensor_config.kind` and its noise source (a RandomSource named
+    "LrfSensorNoise", re-seeded by `SetRandomContext`) to a DiagramBuilder.
+
+    Args:
+        builder: the DiagramBuilder.
+        sensor_config: the sensor's settings (kind mocap here; lrf_scan:
+            `systems.lrf_scan_sensor.add_lrf_scan_sensor`).
+        seed: seed of the bare block's own draws (unused once the noise source is wired).
+
+    Returns:
+        The sensor block.
+    """
+    if sensor_config.kind == "lrf_scan":
         from systems.lrf_scan_sensor import add_lrf_scan_sensor
 
-        return add_lrf_scan_sensor(builder, config)
-    sensor = builder.AddSystem(LrfSensor(config.sensor, seed=config.sim.seed))
-    noise = builder.AddSystem(RandomSource(RandomDistribution.kGaussian, NOISE_SIZE, config.sensor.period_s))
+        return add_lrf_scan_sensor(builder, sensor_config, seed)
+    sensor = builder.AddSystem(LrfSensor(sensor_config, seed=seed))
+    noise = builder.AddSystem(RandomSource(RandomDistribution.kGaussian, NOISE_SIZE, sensor_config.period_s))
     noise.set_name("LrfSensorNoise")
     builder.Connect(noise.get_output_port(0), sensor.get_noise_input_port())
     return sensor

@@ -24,12 +24,11 @@ State. The perception tracker (`LrfPerception`) lives in abstract state: Drake c
 the context (a deep copy, which continues exactly as the original: tests/test_perception.py).
 """
 
-from __future__ import annotations
 
 import copy
 import dataclasses
 import math
-from typing import Dict, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -37,7 +36,6 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
-from diagrams.scenario import LrfSensorConfig, ScenarioConfig, SensorConfig
 from systems import faults as _faults
 from systems.lrf_scan import LeaderBody, LrfMountConfig, ScannerParams, simulate_scans
 from systems.perception import LrfPerception, PerceptionConfig, PerceptionOutput
@@ -49,6 +47,31 @@ _WAIST = slice(0, 3)
 _FEET = slice(3, 7)
 _STATUS = slice(7, 9)
 _STATE_SIZE = 9
+
+
+@dataclasses.dataclass
+class LrfSensorConfig:
+    """The `lrf_scan` sensor (Sect. VI): four Hokuyo scanners on the robot, perception on them.
+
+    Mounts are flat lists of (x m, y m, yaw deg) triples in the robot frame (which follows
+    p_h; the leader stands at about (-d, 0) and the scanners look along -x, yaw 180 deg);
+    see systems/lrf_scan.py (`LrfMountConfig`, `LeaderBody`, `ScannerParams`) and
+    systems/lrf_scan_sensor.py. Waist and leg sizes are the truth leader's; the perception
+    keeps its nominal prior.
+    """
+
+    waist_mounts: List[float] = dataclasses.field(
+        default_factory=lambda: [-0.08, 0.12, 180.0, -0.08, -0.12, 180.0])  # (x m, y m, yaw deg) each
+    leg_mounts: List[float] = dataclasses.field(
+        default_factory=lambda: [0.0, 0.22, 180.0, 0.0, -0.22, 180.0])  # (x m, y m, yaw deg) each
+    waist_depth_m: float = 0.25  # truth waist section, along the heading (ANSUR II male, rounded)
+    waist_breadth_m: float = 0.32  # across the heading
+    leg_radius_m: float = 0.04  # lower leg at the leg scanners' height
+    range_noise_scale: float = 1.0  # times the datasheet-derived range noise (0 = ideal ranges)
+    dropout_probability: float = 0.002  # random low-intensity error return per hit beam
+    # Perception: constant-velocity Kalman smoothing of the fitted waist pose, white-acceleration
+    # std per axis (m/s^2, m/s^2, deg/s^2); zeros = off (the raw per-scan fit).
+    waist_filter_accel_std: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
 def _mounts_from_flat(values, key: str) -> Tuple[Tuple[float, float, float], ...]:
@@ -199,7 +222,7 @@ class LrfScanSensor(LeafSystem):
     (`systems/lrf_scan.py`). `unflatten_scans` splits a row back.
     """
 
-    def __init__(self, config: SensorConfig, seed: int = 0):
+    def __init__(self, config: "SensorConfig", seed: int = 0):
         super().__init__()
         self.set_name("LrfSensor")
         if config.kind != "lrf_scan":
@@ -231,7 +254,7 @@ class LrfScanSensor(LeafSystem):
                                      prerequisites_of_calc={self.xd_ticket()})
 
     @property
-    def config(self) -> SensorConfig:
+    def config(self) -> "SensorConfig":
         return self._config
 
     @property
@@ -285,11 +308,11 @@ class LrfScanSensor(LeafSystem):
         state.get_mutable_discrete_state(self._scan_index).set_value(flatten_scans(scans, self._mounts))
 
 
-def add_lrf_scan_sensor(builder, config: ScenarioConfig) -> LrfScanSensor:
+def add_lrf_scan_sensor(builder, sensor_config: "SensorConfig", seed: int = 0) -> LrfScanSensor:
     """Adds the LrfScanSensor and its seed source (a RandomSource named "LrfSensorNoise",
     kUniform, re-seeded by `SetRandomContext`) to a DiagramBuilder. Returns the sensor."""
-    sensor = builder.AddSystem(LrfScanSensor(config.sensor, seed=config.sim.seed))
-    noise = builder.AddSystem(RandomSource(RandomDistribution.kUniform, SEED_SIZE, config.sensor.period_s))
+    sensor = builder.AddSystem(LrfScanSensor(sensor_config, seed=seed))
+    noise = builder.AddSystem(RandomSource(RandomDistribution.kUniform, SEED_SIZE, sensor_config.period_s))
     noise.set_name("LrfSensorNoise")
     builder.Connect(noise.get_output_port(0), sensor.get_noise_input_port())
     return sensor

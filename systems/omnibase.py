@@ -122,10 +122,16 @@ def command_kind_of_controller(kind: str) -> str:
     raise ValueError(f"unknown controller kind {kind!r}")
 
 
-def add_omnibase(builder, config) -> Omnibase:
-    """Adds the base of `config` (`ScenarioConfig`): kind from controller.kind, lag and
-    initial pose (x m, y m, theta deg in the file) from `config.robot`."""
-    x, y, theta_deg = config.robot.initial_pose
-    base = Omnibase(command_kind_of_controller(config.controller.kind), config.robot.servo_lag_s,
-                    [x, y, math.radians(theta_deg)])
-    return builder.AddSystem(base)
+def add_omnibase(builder, *, command_kind: str, servo_lag_s: float, initial_pose) -> Omnibase:
+    """Adds an Omnibase to a DiagramBuilder.
+
+    Args:
+        builder: the DiagramBuilder.
+        command_kind: "velocity" or "acceleration".
+        servo_lag_s: the velocity servo's time constant [s] (0: ideal).
+        initial_pose: (x m, y m, theta rad) in W.
+
+    Returns:
+        The Omnibase block.
+    """
+    return builder.AddSystem(Omnibase(command_kind, servo_lag_s, initial_pose))

@@ -29,6 +29,7 @@ from diagrams.scenario import LeaderConfig, LeaderVariabilityConfig, ScenarioCon
 from systems import choreography, lipm
 from systems.leader import (HEADING_SMOOTHING_S, PORT_NAMES, PORT_SLICES, SAMPLE_SIZE, WaltzLeader, add_leader, generate_leader_motion,
                             smoothed_heading)
+from diagrams import params
 
 DT = 0.001
 
@@ -345,7 +346,7 @@ def test_leaf_system_outputs_equal_the_arrays():
     config = ScenarioConfig()
     config.sim.duration_s = 6.0
     builder = DiagramBuilder()
-    leader = add_leader(builder, config)
+    leader = add_leader(builder, **params.leader_params(config))
     assert isinstance(leader, WaltzLeader) and leader.get_name() == "WaltzLeader"
     assert [leader.get_output_port(i).get_name() for i in range(leader.num_output_ports())] == [*PORT_NAMES, "sample"]
     assert leader.num_input_ports() == 0
@@ -587,7 +588,7 @@ def test_ports_are_bit_equal_to_per_port_interpolation_at_random_times():
     config = ScenarioConfig()
     config.sim.duration_s = 8.0
     builder = DiagramBuilder()
-    leader = add_leader(builder, config)
+    leader = add_leader(builder, **params.leader_params(config))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     lc = leader.GetMyContextFromRoot(context)

@@ -11,6 +11,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from diagrams.scenario import ScenarioConfig, SensorConfig, SensorNoiseConfig
 from systems.lrf import LrfSensor, add_sensor, measure_mocap, noise_std_vector, sample_motion, sample_times
+from diagrams import params
 
 WAIST = np.array([1.0, -0.5, 2.0])
 LEFT = np.array([0.9, -0.4, 0.0])
@@ -19,7 +20,7 @@ RIGHT = np.array([1.1, -0.6, 0.0])
 
 def _sensor_on_constant_truth(builder, config: ScenarioConfig):
     """The scenario's sensor (and noise source) fed the constant WAIST, LEFT, RIGHT."""
-    sensor = add_sensor(builder, config)
+    sensor = add_sensor(builder, **params.sensor_params(config))
     for name, value in (("waist_pose", WAIST), ("left_foot", LEFT), ("right_foot", RIGHT),
                         ("robot_pose", np.zeros(3))):
         src = builder.AddSystem(ConstantVectorSource(value))

@@ -25,6 +25,7 @@ from systems.lrf_scan_sensor import (
     unflatten_scans,
 )
 from systems.perception import LrfPerception
+from diagrams import params
 
 PERIOD = 0.028
 # A leader standing still, facing +x; the robot on its tracked frame (d = 0.45 m).
@@ -42,7 +43,7 @@ def _config(**lrf):
 
 def _diagram(config, robot=ROBOT, waist=WAIST, left=LEFT, right=RIGHT):
     builder = DiagramBuilder()
-    sensor = add_sensor(builder, config)
+    sensor = add_sensor(builder, **params.sensor_params(config))
     for name, value in (("waist_pose", waist), ("left_foot", left), ("right_foot", right),
                         ("robot_pose", robot)):
         src = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))

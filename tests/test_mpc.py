@@ -24,6 +24,7 @@ from systems.mpc import FollowerMpc, add_controller
 from systems.mpc_qp import ACCELERATION, VELOCITY, KinematicBounds, MpcQp, default_weights
 from systems.omnibase import add_omnibase
 from systems.reactive import ReactiveFollower
+from diagrams import params
 
 DT = 0.01
 N = 10
@@ -287,7 +288,7 @@ def test_brake_command_respects_bounds_and_stops():
 def controller_diagram(config, target, pose=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), with_base=False):
     """Controller fed constant targets; robot state constant or from an Omnibase."""
     builder = DiagramBuilder()
-    ctrl = add_controller(builder, config)
+    ctrl = add_controller(builder, params.controller_params(config))
     n = config.controller.N
     target = np.asarray(target, float)
     sources = {}
@@ -297,7 +298,7 @@ def controller_diagram(config, target, pose=(0.0, 0.0, 0.0), velocity=(0.0, 0.0,
         builder.Connect(sources[name].get_output_port(), ctrl.GetInputPort(name))
     base = None
     if with_base:
-        base = add_omnibase(builder, config)
+        base = add_omnibase(builder, **params.base_params(config))
         builder.Connect(ctrl.GetOutputPort("command"), base.get_input_port())
         builder.Connect(base.GetOutputPort("robot_pose"), ctrl.GetInputPort("robot_pose"))
         builder.Connect(base.GetOutputPort("robot_velocity"), ctrl.GetInputPort("robot_velocity"))
@@ -410,7 +411,7 @@ def test_headings_across_pi_do_not_glitch(kind):
     n = config.controller.N
     rate = 1.0  # rad/s
     builder = DiagramBuilder()
-    ctrl = add_controller(builder, config)
+    ctrl = add_controller(builder, params.controller_params(config))
     from pydrake.systems.framework import LeafSystem
 
     class RotatingTarget(LeafSystem):
@@ -431,7 +432,7 @@ def test_headings_across_pi_do_not_glitch(kind):
 
     src = builder.AddSystem(RotatingTarget())
     config.robot.initial_pose = [0.0, 0.0, math.degrees(math.pi - 1.5)]
-    base = add_omnibase(builder, config)
+    base = add_omnibase(builder, **params.base_params(config))
     builder.Connect(src.GetOutputPort("predicted"), ctrl.GetInputPort("predicted_target"))
     builder.Connect(src.GetOutputPort("current"), ctrl.GetInputPort("current_target"))
     builder.Connect(ctrl.GetOutputPort("command"), base.get_input_port())

@@ -10,6 +10,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from diagrams.scenario import ScenarioConfig
 from systems.omnibase import Omnibase, add_omnibase
+from diagrams import params
 
 P0 = np.array([0.6, -0.3, math.radians(20.0)])
 U = np.array([0.4, -0.7, 1.3])  # a step command at t = 0
@@ -92,7 +93,7 @@ def test_add_omnibase_takes_kind_lag_and_pose_in_degrees_from_config(controller_
     config.robot.initial_pose = [1.0, 2.0, 90.0]
     config.robot.servo_lag_s = 0.03
     builder = DiagramBuilder()
-    base = add_omnibase(builder, config)
+    base = add_omnibase(builder, **params.base_params(config))
     assert base.command_kind == expected and base.servo_lag_s == 0.03
     pose = base.GetOutputPort("robot_pose").Eval(base.CreateDefaultContext())
     np.testing.assert_allclose(pose, [1.0, 2.0, math.pi / 2])

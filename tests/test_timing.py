@@ -17,6 +17,7 @@ from systems.estimator import add_estimator
 from systems.lrf import add_sensor
 from systems.mpc import add_controller
 from systems.omnibase import add_omnibase
+from diagrams import params
 
 
 def _update_times(simulator, diagram, blocks, duration):
@@ -101,10 +102,10 @@ def test_sensor_to_command_latency_equals_the_scenario_offsets(controller_offset
     t_jump = 0.5035  # between two sensor samples
     builder = DiagramBuilder()
     leader = builder.AddSystem(_StepLeader(t_jump, 0.005))
-    sensor = add_sensor(builder, config)
-    estimator = add_estimator(builder, config)
-    controller = add_controller(builder, config)
-    base = add_omnibase(builder, config)
+    sensor = add_sensor(builder, **params.sensor_params(config))
+    estimator = add_estimator(builder, params.estimator_params(config))
+    controller = add_controller(builder, params.controller_params(config))
+    base = add_omnibase(builder, **params.base_params(config))
     for port in ("waist_pose", "left_foot", "right_foot"):
         builder.Connect(leader.GetOutputPort(port), sensor.GetInputPort(port))
     builder.Connect(base.GetOutputPort("robot_pose"), sensor.GetInputPort("robot_pose"))
