@@ -375,7 +375,7 @@ def closed_loop_table(durations=(30.0, 60.0, 120.0), Ns=DEFAULT_NS, solvers=("os
                       n_duration=30.0, n_solvers=("osqp_persistent",), out=print):
     """Simulated seconds per wall second of sim-velocity; wall time against duration and N."""
     from diagrams.scenario import load_scenario
-    from diagrams.simulate import simulate
+    from analysis.runs import simulate
 
     rows = []
     header = f"{'solver':<17}{'N':>3}{'sim s':>7}{'wall s':>8}{'sim s / wall s':>16}{'step p50 ms':>13}{'step p99 ms':>13}"
@@ -520,7 +520,7 @@ def loop_block_table(duration_s: float = 60.0, scenario: str = "sim-velocity", r
     import importlib
 
     from diagrams.scenario import load_scenario
-    from diagrams.simulate import simulate
+    from analysis.runs import simulate
 
     config = load_scenario(scenario, [f"sim.duration_s={duration_s}"])
     periods = duration_s / config.controller.dt

@@ -19,7 +19,7 @@ import sys
 import numpy as np
 
 from diagrams.scenario import load_scenario
-from diagrams.simulate import simulate
+from analysis.runs import simulate
 
 ROWS = (
     ("reactive", "reactive", []),

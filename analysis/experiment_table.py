@@ -59,7 +59,7 @@ def read_runs(folders: List[str]) -> List[dict]:
 
 def simulate_runs(seeds: List[int], duration: float, out: Optional[str], scenarios=SCENARIOS) -> List[dict]:
     from diagrams.scenario import load_scenario
-    from diagrams.simulate import run, simulate
+    from analysis.runs import run, simulate
 
     rows = []
     for name in scenarios:

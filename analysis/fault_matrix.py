@@ -1,4 +1,4 @@
-"""The fault matrix (issue 8): every injected fault rerun in closed loop, one Markdown row each.
+"""The fault matrix: every injected fault rerun in closed loop, one Markdown row each.
 
     .venv/bin/python -m analysis.fault_matrix [--duration 14] [--seed 0] [--only KIND ...] [--set K=V]
     .venv/bin/python -m analysis.fault_matrix --starts 3 4.5 6 7 8 9.5 11   # onset-time sweep
@@ -93,7 +93,7 @@ def configure(scenario: str, duration_s: float, seed: int, faults=(), overrides=
 
 
 def run_log(config: ScenarioConfig):
-    from diagrams.simulate import simulate
+    from analysis.runs import simulate
 
     log, metrics, _ = simulate(scenario=config)
     return log, metrics

@@ -27,14 +27,8 @@ import numpy as np
 
 from systems import lipm
 from systems.lipm import TH, THD, XD, YD, X, Y
+from systems.paper_tables import TABLE_I_PROCESS_STD, TABLE_I_UNITS, TABLE_II_PREDICTION_RMSE
 
-PAPER_TABLE_II = {
-    "horizons_s": [0.1, 0.2, 0.3],
-    "pos_rmse_m": [0.0101, 0.0416, 0.0994],
-    "ang_rmse_deg": [1.5413, 6.0275, 13.688],
-}
-PAPER_TABLE_I = [0.0040, 0.0216, 0.0016, 0.0198, 4.1196, 10.3591]
-TABLE_I_UNITS = ["m", "m/s", "m", "m/s", "deg", "deg/s"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -206,14 +200,14 @@ def resample_motion(motion, dt: float) -> Motion:
 # Recorded trajectories: truth phases and states from the feet (offline, non-causal).
 
 
-def _zero_phase_lowpass(x, dt, cutoff_hz):
+def zero_phase_lowpass(x, dt, cutoff_hz):
     from scipy.signal import butter, filtfilt
 
     b, a = butter(2, cutoff_hz * 2.0 * dt)
     return filtfilt(b, a, x, axis=0)
 
 
-def _median3(x):
+def median3(x):
     """Median of three neighbours along axis 0 (removes single-frame glitches)."""
     x = np.asarray(x, dtype=float)
     out = x.copy()
@@ -244,12 +238,12 @@ def motion_from_trajectory(traj, contact_height_m=0.03, contact_speed_mps=0.35,
     if contact_rule != "ankle":
         from analysis.real_data import contact_masks
 
-        med = [np.column_stack([_median3(f[:, :2]), f[:, 2]]) for f in feet]
-        tmed = None if toes is None else [np.column_stack([_median3(np.asarray(x)[:, :2]), np.asarray(x)[:, 2]])
+        med = [np.column_stack([median3(f[:, :2]), f[:, 2]]) for f in feet]
+        tmed = None if toes is None else [np.column_stack([median3(np.asarray(x)[:, :2]), np.asarray(x)[:, 2]])
                                           for x in toes]
         contact = contact_masks(t, med, tmed, contact_rule, contact_height_m, contact_speed_mps, smoothing_s)
     for f in feet if contact_rule == "ankle" else ():
-        xy = _median3(f[:, :2])
+        xy = median3(f[:, :2])
         v = np.gradient(xy, t, axis=0)
         v = np.column_stack([np.convolve(v[:, j], kernel, mode="same") for j in range(2)])
         speed = np.hypot(v[:, 0], v[:, 1])
@@ -293,10 +287,10 @@ def truth_model_states(motion, dt: float, cutoff_hz: float = 8.0):
     """Truth model states (1) in the CoP frame for a recorded motion on a grid dt: waist
     positions low-passed (zero phase) and differentiated; CoP = stance ankle (low-passed)."""
     m = resample_motion(motion, dt)
-    pose = _zero_phase_lowpass(_median3(m.waist_pose), dt, cutoff_hz)
+    pose = zero_phase_lowpass(median3(m.waist_pose), dt, cutoff_hz)
     vel = np.gradient(pose, dt, axis=0)
-    lf = _zero_phase_lowpass(_median3(m.left_foot[:, :2]), dt, cutoff_hz)
-    rf = _zero_phase_lowpass(_median3(m.right_foot[:, :2]), dt, cutoff_hz)
+    lf = zero_phase_lowpass(median3(m.left_foot[:, :2]), dt, cutoff_hz)
+    rf = zero_phase_lowpass(median3(m.right_foot[:, :2]), dt, cutoff_hz)
     cop = np.where(m.support[:, None] == 0, lf, rf)
     swing = np.where(m.support[:, None] == 0, rf, lf)
     xw = np.column_stack([pose[:, 0], vel[:, 0], pose[:, 1], vel[:, 1], pose[:, 2], vel[:, 2]])
@@ -463,7 +457,7 @@ def format_table(result, title="") -> str:
         lines.append(f"(LIPM rows: predictor {result['predictor']!r})")
     lines.append(row("pos RMSE LIPM [cm]", result["pos_rmse_m"], 100, "10.2f"))
     lines.append(row("pos RMSE const-vel [cm]", b["pos_rmse_m"], 100, "10.2f"))
-    paper = dict(zip(PAPER_TABLE_II["horizons_s"], zip(PAPER_TABLE_II["pos_rmse_m"], PAPER_TABLE_II["ang_rmse_deg"])))
+    paper = dict(zip(TABLE_II_PREDICTION_RMSE["horizons_s"], zip(TABLE_II_PREDICTION_RMSE["pos_rmse_m"], TABLE_II_PREDICTION_RMSE["ang_rmse_deg"])))
     pp = [paper.get(round(T, 3), (float("nan"), float("nan"))) for T in hs]
     lines.append(row("pos RMSE paper [cm]", [p[0] for p in pp], 100, "10.2f"))
     lines.append(row("ang RMSE LIPM [deg]", result["ang_rmse_deg"], 1, "10.2f"))
@@ -548,7 +542,7 @@ def plot_horizons(path, result, title=""):
                                  (axes[1], "ang_rmse_deg", 1.0, "orientation RMSE [deg]")):
         for label, data, color, style in series:
             ax.plot(h, scale * np.asarray(data[key]), style, color=color, marker="o", ms=3, label=label)
-        paper = result.get("paper") or PAPER_TABLE_II
+        paper = result.get("paper") or TABLE_II_PREDICTION_RMSE
         ax.plot(paper["horizons_s"], scale * np.asarray(paper[key]), "ks", ms=6, mfc="none",
                 label="paper Table II")
         ax.set_xlabel("horizon T [s]")
@@ -706,9 +700,9 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
     result["source"] = source
     result["seed"] = int(seed)
     result["sensor_noise"] = bool(sensor_noise)
-    result["paper"] = PAPER_TABLE_II
+    result["paper"] = TABLE_II_PREDICTION_RMSE
     result["process_noise_identified"] = noise_id
-    result["process_noise_table_I"] = PAPER_TABLE_I
+    result["process_noise_table_I"] = list(TABLE_I_PROCESS_STD)
     if trajectory_options is not None:
         result["trajectory_options"] = trajectory_options
     if upper is not None:
@@ -722,7 +716,7 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
         print(format_table(result, f"Prediction RMSE over single support ({source}), paper Table II beside"))
         ids = noise_id["std_table_units"]
         print("identified process std (Table I units): " + ", ".join(
-            f"{v:.4g} {u} (paper {p:g})" for v, u, p in zip(ids, TABLE_I_UNITS, PAPER_TABLE_I)))
+            f"{v:.4g} {u} (paper {p:g})" for v, u, p in zip(ids, TABLE_I_UNITS, list(TABLE_I_PROCESS_STD))))
         for name, r in result["variants"].items():
             print(f"predictor {name!r} (same samples): pos RMSE [cm] "
                   + " ".join(f"{v * 100:.2f}" for v in r["pos_rmse_m"])

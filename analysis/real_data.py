@@ -1,5 +1,5 @@
-"""Real motion capture (CMU subject 60, salsa leader) against model (4): the analyses of
-issue 3's real-data goal.
+"""Real motion capture (CMU subject 60, salsa leader) against model (4): how well the
+paper's predictor can explain recorded human motion.
 
 Helpers for the recorded-trajectory path of `analysis.prediction`:
 
@@ -10,7 +10,7 @@ Helpers for the recorded-trajectory path of `analysis.prediction`:
   trajectory (the `_ext` files are 120 Hz; the 100 Hz files interpolate them linearly).
 - `contact_masks`: contact of each foot from the recorded heights (ankle and toe) and speeds.
 
-Analyses (each measures one hypothesis of issue 3 on truth data, non-causal, offline):
+Analyses (each measures one hypothesis on truth data, non-causal, offline):
 
 - `truth_state_prediction`: the upper bound of model (4): predictions from truth states
   (zero-phase low-passed positions, central differences) and truth phases, against a
@@ -34,12 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from systems import lipm
+from systems.paper_tables import TABLE_I_PROCESS_STD
 
 TAKES = ("04", "14", "15")
 
 # Estimator settings of the recorded-trajectory path (`pbdr predict --trajectory`), on top of
-# the sim-velocity scenario. Chosen on take 04 only (tests/test_real_data.py and the report of
-# issue 3 show them on the held-out takes 14 and 15):
+# the sim-velocity scenario. Chosen on take 04 only (tests/test_real_data.py shows them on the
+# held-out takes 14 and 15):
 # - phase thresholds: the sim's 0.05 / 0.035 m/s are below the speed of a salsa stance foot
 #   (retargeted feet slide and pivot at ~0.17 m/s median in contact, p90 0.3 m/s): with them
 #   the detector sees single support 5-7 % of the time (truth: 64 %), phase agreement 37 %.
@@ -59,13 +60,12 @@ TAKES = ("04", "14", "15")
 # The waist's Kalman differentiator keeps the sim's settings: with the source's pelvis steps
 # spread by `clean_trajectory` they do best on 04 (slower ones, 60 m/s^3 / 5 mm, were needed
 # only while those steps locked the estimator's outlier gate out for ~0.5 s).
-_TABLE_I = (0.0040, 0.0216, 0.0016, 0.0198, 4.1196, 10.3591)
 REAL_DATA_OVERRIDES = (
     "estimator.swing_speed_on_mps=0.8",
     "estimator.swing_speed_off_mps=0.5",
     "estimator.lift_off_from_rhythm=false",
     "estimator.predictor=phase_aware",
-    "estimator.process_std=[" + ", ".join(f"{4.0 * v:.6g}" for v in _TABLE_I) + "]",
+    "estimator.process_std=[" + ", ".join(f"{4.0 * v:.6g}" for v in TABLE_I_PROCESS_STD) + "]",
     "estimator.measurement_std=[0.003, 0.015, 0.003, 0.015, 1.0, 5.0]",
 )
 
@@ -241,9 +241,9 @@ def contact_masks(t, feet, toes=None, rule="ankle", height_m=0.03, speed_mps=0.3
 
 
 def _lowpass(x, dt, cutoff_hz):
-    from analysis.prediction import _median3, _zero_phase_lowpass
+    from analysis.prediction import median3, zero_phase_lowpass
 
-    return _zero_phase_lowpass(_median3(np.asarray(x, dtype=float)), dt, cutoff_hz)
+    return zero_phase_lowpass(median3(np.asarray(x, dtype=float)), dt, cutoff_hz)
 
 
 def _phase_segments(motion):
@@ -316,14 +316,14 @@ def truth_state_prediction(motion, horizons=(0.1, 0.2, 0.3), params=None, toes=N
         "cv": (pos cm, heading deg), "samples": n}}; "inside": the horizon ends in the same
         single support it starts in.
     """
-    from analysis.prediction import _median3
+    from analysis.prediction import median3
 
     params = params or lipm.DancerParams()
     t = np.asarray(motion.t, dtype=float)
     dt = float(np.median(np.diff(t)))
     pose = _lowpass(motion.waist_pose, dt, cutoff_hz)
     vel = np.gradient(pose, dt, axis=0)
-    truth = _median3(motion.waist_pose)
+    truth = median3(motion.waist_pose)
     cop_w = truth_cop(motion, toes, cop, cutoff_hz, params)
     sup = np.asarray(motion.support)[:, None]
     L = _lowpass(motion.left_foot[:, :2], dt, cutoff_hz)

@@ -118,7 +118,7 @@ def sweep_tasks(sweep: SweepConfig):
 
 def run_one(scenario: str, setting: str, seed: int, overrides: List[str]) -> dict:
     """One closed-loop run; returns a row of runs.csv. Runs in a worker process."""
-    from diagrams.simulate import simulate
+    from analysis.runs import simulate
 
     config = load_scenario(scenario, overrides)
     _, metrics, _ = simulate(scenario=config)

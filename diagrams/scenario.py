@@ -284,7 +284,7 @@ FAULT_KINDS = ("dropout", "spurious", "occlusion", "delay", "heading_flip", "out
 
 
 def _validate_faults(sensor: "SensorConfig") -> None:
-    """The `sensor.faults` list (issue 8)."""
+    """The `sensor.faults` list."""
     for i, f in enumerate(sensor.faults):
         key = f"sensor.faults[{i}]"
         if f.kind not in FAULT_KINDS:

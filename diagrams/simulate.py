@@ -1,12 +1,10 @@
-"""Simulate a scenario's follow diagram and write its run folder.
-
-    pbdr simulate --scenario sim-velocity --out logs/sv --seed 0
-
-writes log.npz, metrics.json, scenario.yaml and figures into the run folder. As a library:
+"""Simulate a scenario's follow diagram: the log of every signal and the simulator's statistics.
 
     from diagrams import load_scenario
-    from diagrams.simulate import simulate
-    log, metrics = simulate(scenario=load_scenario("sim-velocity"))
+    from diagrams.simulate import simulate_log
+    log, stats = simulate_log(scenario=load_scenario("sim-velocity"))
+
+Metrics, figures and run folders are the analysis layer's (`analysis.runs`).
 """
 
 import sys
@@ -18,10 +16,8 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from analysis.metrics import compute_metrics
-from analysis.run_folder import provenance, write_json
 from diagrams.follow import build_follow_diagram
-from diagrams.scenario import ScenarioConfig, SimConfig, dump_scenario
+from diagrams.scenario import ScenarioConfig, SimConfig
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND, command_kind_of_controller
 
 # Fixed-step schemes that integrate an ideal base (robot.servo_lag_s 0) exactly, to rounding,
@@ -81,7 +77,7 @@ def collect_log(handles, context) -> dict:
     log = {}
     times = None
     data_of = {}  # one FindLog per sink (the signals share one, rows in handles.log_slices)
-    slices = getattr(handles, "log_slices", {})
+    slices = handles.log_slices
     for name, logger in handles.loggers.items():
         key = id(logger)
         if key not in data_of:
@@ -97,7 +93,7 @@ def collect_log(handles, context) -> dict:
     return log
 
 
-def simulate(*, scenario: ScenarioConfig, quiet: bool = True):
+def simulate_log(*, scenario: ScenarioConfig, quiet: bool = True):
     """Runs the closed loop of `scenario` for sim.duration_s.
 
     Args:
@@ -105,7 +101,8 @@ def simulate(*, scenario: ScenarioConfig, quiet: bool = True):
         quiet: no progress bar (one is drawn only on a terminal anyway).
 
     Returns:
-        (log, metrics, stats): the log dict, the metrics dict, simulator statistics.
+        (log, stats): the log dict (`collect_log`) and the simulator's statistics, with the
+        wall time of the simulation alone (`wall_time_s`).
     """
     diagram, handles = build_follow_diagram(scenario)
     simulator = Simulator(diagram)
@@ -125,7 +122,6 @@ def simulate(*, scenario: ScenarioConfig, quiet: bool = True):
     if bar is not None:
         bar.close()
     log = collect_log(handles, simulator.get_context())
-    metrics = compute_metrics(log, scenario, wall)
     stats = {
         "num_steps_taken": int(simulator.get_num_steps_taken()),
         "num_discrete_updates": int(simulator.get_num_discrete_updates()),
@@ -134,31 +130,4 @@ def simulate(*, scenario: ScenarioConfig, quiet: bool = True):
         "integration_scheme": config.integration_scheme,
         "use_error_control": bool(config.use_error_control),
     }
-    return log, metrics, stats
-
-
-def run(*, scenario: ScenarioConfig, out_dir, quiet: bool = False, figures: bool = True) -> dict:
-    """Simulates and writes log.npz, metrics.json, scenario.yaml and figures into out_dir.
-
-    Args:
-        scenario: the resolved scenario.
-        out_dir: an existing, empty folder (the CLI hands a temporary one).
-        quiet: no progress bar.
-        figures: write the PNG figures.
-
-    Returns:
-        The metrics dict.
-    """
-    out_dir = Path(out_dir)
-    (out_dir / "scenario.yaml").write_text(dump_scenario(scenario))
-    log, metrics, stats = simulate(scenario=scenario, quiet=quiet)
-    np.savez_compressed(out_dir / "log.npz", **log)
-    write_json(out_dir / "metrics.json", metrics)
-    write_json(out_dir / "run.json", {"verb": "simulate", "simulator": stats, **provenance(),
-                                      "scenario": scenario.name, "seed": int(scenario.sim.seed),
-                                      "leader_seed": int(scenario.leader_seed)})
-    if figures:
-        from analysis.figures import write_run_figures
-
-        write_run_figures(log, scenario, out_dir)
-    return metrics
+    return log, stats

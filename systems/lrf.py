@@ -67,7 +67,7 @@ class SensorNoiseConfig:
     the dynamic error (< 2 mm, calibration and soft tissue), which moves the tracked frame by
     at most that much. The closed loop is sensitive to the white part: with 0.2 mm / 0.06 deg
     the error exceeds 1 cm at a few support transitions, with 0.5 mm / 0.2 deg often (see
-    tests/test_closed_loop.py and the report of issue 4). The robot's own sensors of the
+    tests/test_closed_loop.py and the README's sweep). The robot's own sensors of the
     experiment (laser range finders, Sect. VI) are much noisier: `sensor.kind: lrf_scan`.
     """
 
@@ -85,7 +85,7 @@ class SensorConfig:
     offset_s: float = 0.0
     noise: SensorNoiseConfig = dataclasses.field(default_factory=SensorNoiseConfig)
     lrf: LrfSensorConfig = dataclasses.field(default_factory=LrfSensorConfig)  # kind lrf_scan only
-    faults: List[FaultConfig] = dataclasses.field(default_factory=list)  # injected faults (issue 8)
+    faults: List[FaultConfig] = dataclasses.field(default_factory=list)  # injected faults (systems/faults.py)
 
 
 def noise_std_vector(noise: SensorNoiseConfig) -> np.ndarray:

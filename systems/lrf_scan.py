@@ -202,7 +202,7 @@ class LrfMountConfig:
 _DIRS_CACHE: Dict[ScannerParams, np.ndarray] = {}
 
 
-def _unit_directions(params: ScannerParams) -> np.ndarray:
+def unit_directions(params: ScannerParams) -> np.ndarray:
     """Beam unit vectors (n_beams, 2) in the scanner frame (cached per scanner model)."""
     d = _DIRS_CACHE.get(params)
     if d is None:
@@ -317,7 +317,7 @@ def cast_scan(
         ranges (n_beams,) [m]; values below params.dmin_m are SCIP error codes * 1e-3.
     """
     pose = np.asarray(scanner_pose_world, dtype=float)
-    dirs = _unit_directions(params) @ _rot(pose[2]).T
+    dirs = unit_directions(params) @ _rot(pose[2]).T
     shapes = _as_shapes(ellipses, circles)
     t, index, inside, cos_inc = ray_hits(pose[:2], dirs, shapes)
     out = np.full(t.shape, CODE_NO_RETURN * 1e-3)

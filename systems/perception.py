@@ -49,7 +49,7 @@ from systems.lrf_scan import (
     LeaderBody,
     LrfMountConfig,
     ScannerParams,
-    _unit_directions,
+    unit_directions,
     compose_pose,
 )
 
@@ -136,7 +136,7 @@ class PerceptionConfig:
     waist_filter_meas_std: Tuple[float, float, float] = (0.004, 0.004, np.radians(1.7))
     waist_filter_reset_s: float = 0.3
     # A return whose range differs by more than this from both neighbouring returns (an
-    # isolated beam: a spurious return, issue 8) is dropped before the fits; 0 = keep all.
+    # isolated beam: a spurious return) is dropped before the fits; 0 = keep all.
     isolated_return_m: float = 0.05
 
 
@@ -148,7 +148,7 @@ def scan_to_points(ranges: np.ndarray, params: ScannerParams) -> np.ndarray:
     """Valid returns of one scan as points (K, 2) in the scanner frame."""
     ranges = np.asarray(ranges, dtype=float)
     ok = ranges >= params.dmin_m
-    return _unit_directions(params)[ok] * ranges[ok][:, None]
+    return unit_directions(params)[ok] * ranges[ok][:, None]
 
 
 def drop_isolated_returns(ranges: np.ndarray, params: ScannerParams, tol_m: float) -> np.ndarray:

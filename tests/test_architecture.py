@@ -83,12 +83,11 @@ def test_the_checker_sees_a_layer_violation_and_a_private_read(tmp_path, monkeyp
     assert private_reads() == [("systems/x.py:3", "core._gate")]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12 in progress")
 def test_layers_run_one_way():
     assert layer_violations() == []
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12 in progress")
+@pytest.mark.xfail(strict=True, reason="private reads remain in the estimator and the benchmark")
 def test_no_module_reads_another_objects_underscore_names():
     assert private_reads() == []
 

@@ -1,4 +1,4 @@
-"""Issue 8: bad input at the edges, through the real entry point (`python -m diagrams.cli` in a
+"""Issue 8: bad input at the edges, through the real entry point (`python -m pbdr` in a
 subprocess): exit code 2, exactly one line on stderr that names the file or key and the
 problem, never a traceback, and no run folder left behind."""
 
@@ -54,7 +54,7 @@ FILES = {
     "sweep_negative.yaml": "duration_s: -1\n",
 }
 
-# (case id, argv after `python -m diagrams.cli` with {d} the folder, what stderr must name)
+# (case id, argv after `python -m pbdr` with {d} the folder, what stderr must name)
 CASES = [
     # scenario files
     ("malformed-yaml", "simulate --scenario {d}/malformed.yaml", ["malformed.yaml", "malformed YAML"]),
@@ -151,7 +151,7 @@ def results(tmp_path_factory):
         args = [a.replace("{d}", str(d)) for a in argv.split()]
         if args[0] in ("simulate", "predict", "leader", "diagram", "sweep") and "--out" not in args:
             args += ["--out", str(d / f"out-{name}")]
-        proc = subprocess.run([sys.executable, "-m", "diagrams.cli", *args], cwd=ROOT,
+        proc = subprocess.run([sys.executable, "-m", "pbdr", *args], cwd=ROOT,
                               capture_output=True, text=True, timeout=120)
         return name, proc
 
@@ -183,7 +183,7 @@ def test_every_run_folder_records_scenario_seed_versions_and_revision(tmp_path):
 
     for verb, extra in (("leader", ["--duration", "2"]), ("predict", ["--duration", "3"])):
         out = tmp_path / verb
-        proc = subprocess.run([sys.executable, "-m", "diagrams.cli", verb, "--scenario", "sim-velocity",
+        proc = subprocess.run([sys.executable, "-m", "pbdr", verb, "--scenario", "sim-velocity",
                                "--seed", "3", *extra, "--out", str(out)], cwd=ROOT, capture_output=True,
                               text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from diagrams.cli import main
+from pbdr.cli import main
 
 
 def _run_main(capsys, argv):
@@ -68,7 +68,7 @@ def test_bad_scenario_file_through_the_console_script_has_no_traceback(tmp_path)
     bad = tmp_path / "bad.yaml"
     bad.write_text("controller:\n  kindd: velocity\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "diagrams.cli", "simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "pbdr", "simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
         timeout=120,
@@ -86,3 +86,12 @@ def test_existing_run_folder_is_refused_without_force(capsys, tmp_path):
     code, err = _run_main(capsys, ["simulate", "--scenario", "sim-velocity", "--out", str(out)])
     assert code == 2 and "--force" in err
     assert (out / "keep.txt").read_text() == "earlier run"
+
+
+def test_version_names_the_installed_package(capsys):
+    from importlib import metadata
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"pbdr {metadata.version('pbdr')}"

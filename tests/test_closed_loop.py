@@ -5,7 +5,7 @@ import pytest
 
 from analysis.metrics import bound_checks, count_bound_violations, first_time_below, time_to_threshold
 from diagrams.scenario import load_scenario
-from diagrams.simulate import simulate
+from analysis.runs import simulate
 
 
 def _run(name, *overrides):
@@ -60,8 +60,8 @@ def test_sim_velocity_meets_the_papers_figures(seed):
     and never above 1.5 cm. Not as time_to_1cm_s <= 2 s (the error never again reaches 1 cm),
     which one late excursion decides: this loop amplifies 1e-6 m/s command differences (solver
     tolerance) to cm/s within seconds, and the paper's greedy weights turn some of those
-    trajectories into a single excursion just above 1 cm (seed 0 since issue 6: 11.2 mm at
-    9.7 s, 10 samples; before it, 6.9 mm elsewhere). Over seeds 0-9 and 11 the old and the new
+    trajectories into a single excursion just above 1 cm (seed 0: 11.2 mm at 9.7 s, 10
+    samples). Over seeds 0-9 and 11 the old and the new
     solver path give the same distribution (BENCHMARKS.md: max after 2 s 2.9-11.2 mm).
     """
     _, metrics, _ = _run("sim-velocity", f"sim.seed={seed}", "sim.duration_s=20")

@@ -2,7 +2,7 @@
 
 import pytest
 
-from diagrams.cli import main
+from pbdr.cli import main
 
 BLOCKS = ("WaltzLeader", "LrfSensor", "DancerEstimator", "FollowerMpc", "Omnibase")
 

@@ -8,7 +8,7 @@ import pytest
 
 from analysis.experiment_table import PAPER
 from diagrams.scenario import load_scenario
-from diagrams.simulate import simulate
+from analysis.runs import simulate
 
 def _run(name, duration, seed):
     config = load_scenario(name, [f"sim.duration_s={duration}", f"sim.seed={seed}"])

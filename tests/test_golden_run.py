@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from diagrams.scenario import load_scenario
-from diagrams.simulate import simulate
+from analysis.runs import simulate
 
 REFERENCE = Path(__file__).parent / "data" / "golden_sim_velocity_seed3.npz"
 SIGNALS = ("robot_pose", "command", "current_target", "measured_waist_pose", "leader_tracked_frame")

@@ -20,7 +20,8 @@ from scipy.linalg import expm
 
 from diagrams.follow import build_follow_diagram
 from diagrams.scenario import load_scenario
-from diagrams.simulate import collect_log, simulate, simulator_config
+from analysis.runs import simulate
+from diagrams.simulate import collect_log, simulator_config
 
 SHORT = ["sim.duration_s=3.0", "sim.control_start_s=0.3", "sim.seed=3"]
 # Per control period, ideal bases: a few ulps of the increments (poses ~1 m, steps ~1 cm).

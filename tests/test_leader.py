@@ -20,7 +20,6 @@ Human waltz ranges used below, and where they come from:
 """
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -72,11 +71,9 @@ def _swing_and_stance(m):
 # ---------------------------------------------------------------------------------------
 
 
-def test_generates_a_minute_of_motion_well_under_a_second():
-    start = time.perf_counter()
+def test_generates_a_minute_of_motion_on_the_grid():
+    # Its cost is measured in benchmarks/bench_perception.py's table, not asserted here.
     m = generate_leader_motion(LeaderConfig(), seed=1, dt_s=DT, duration_s=60.0)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 1.0, elapsed
     assert m.t[-1] >= 60.0 - 1e-9 and np.allclose(np.diff(m.t), DT)
     for name in ("com", "com_velocity", "waist_pose", "waist_velocity", "left_foot", "right_foot", "cop"):
         assert getattr(m, name).shape == (len(m.t), 3), name

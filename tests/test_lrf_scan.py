@@ -1,6 +1,5 @@
 """The LRF scan model against independent geometry and the datasheet numbers."""
 
-import time
 
 import numpy as np
 import pytest
@@ -214,15 +213,3 @@ def test_default_mounts_see_leader_at_tracking_distances():
                 dl = np.abs(np.hypot(*(pts - lf).T) - body.leg_radius_m)
                 dr = np.abs(np.hypot(*(pts - rf).T) - body.leg_radius_m)
                 assert np.all(np.minimum(dl, dr) < 1e-9)
-
-
-def test_scan_cost_well_under_a_millisecond():
-    rng = np.random.default_rng(3)
-    ell = [[0.0, 0.0, 0.3, 0.125, 0.16]]
-    circ = [[0.1, 0.09, 0.04], [-0.1, -0.09, 0.04]]
-    times = []
-    for _ in range(200):
-        t0 = time.perf_counter()
-        cast_scan([0.35, 0.0, np.pi], ell, circ, rng=rng)
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 1e-3

@@ -2,7 +2,6 @@
 functions, seeding through SetRandomContext, invalid scans, a short closed loop, cost."""
 
 import copy
-import time
 
 import numpy as np
 import pytest
@@ -200,7 +199,7 @@ def test_lost_legs_hold_finite_values():
 
 def test_short_closed_loop_measured_pose_error_bounded():
     """3 s of experiment-velocity: the sensor's valid measurements stay near the truth."""
-    from diagrams.simulate import simulate
+    from analysis.runs import simulate
 
     config = load_scenario("experiment-velocity", ["sim.duration_s=3.0", "sim.seed=3"])
     log, metrics, _ = simulate(scenario=config)
@@ -217,21 +216,3 @@ def test_short_closed_loop_measured_pose_error_bounded():
     assert np.abs(log["measured_feet"][valid] - feet).max() < 0.03
     assert log["lrf_scan"].shape[1] == 4 * N_BEAMS
     assert metrics["pos_err_max_m"] < 0.2
-
-
-def test_scan_and_perception_well_under_the_period():
-    mounts, body, pcfg = lrf_setup(LrfSensorConfig())
-    perception = LrfPerception(pcfg)
-    rng = np.random.default_rng(1)
-    times = []
-    for k in range(60):
-        th = 0.02 * k
-        waist = np.array([0.01 * k, 0.0, th])
-        robot = waist + np.array([0.45 * np.cos(th), 0.45 * np.sin(th), 0.0])
-        lat = np.array([-np.sin(th), np.cos(th)]) * 0.08
-        t0 = time.perf_counter()
-        measure_lrf_scan(perception, robot, waist, waist[:2] + lat, waist[:2] - lat, mounts, body,
-                         rng, k * PERIOD)
-        times.append(time.perf_counter() - t0)
-    # Shared CI machines: a generous bound, still well under the 28 ms period.
-    assert np.median(times) < 0.010

@@ -23,7 +23,7 @@ import pytest
 from analysis.bench import record_inputs, scenario_for
 from analysis.metrics import bound_checks, count_bound_violations
 from diagrams.scenario import ScenarioConfig
-from diagrams.simulate import simulate
+from analysis.runs import simulate
 from systems.mpc import BOUND_BACKOFF, FollowerMpc
 from systems.mpc_qp import AffineUpdate, KinematicBounds, MpcQp, unwrap_headings
 

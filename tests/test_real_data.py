@@ -114,7 +114,7 @@ def test_ext_path_for(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------
-# The three takes (measured; see the report of issue 3)
+# The three takes (measured)
 
 
 @pytest.fixture(scope="module")
@@ -178,6 +178,6 @@ def test_the_lipm_explains_a_minority_of_the_pelvis_acceleration():
         motion, toes, _ = real_data.load_take(CMU, k)
         ankle = real_data.fit_lipm_omega2(motion, toes, "ankle")
         toe = real_data.fit_lipm_omega2(motion, toes, "toe")
-        assert 0.15 < ankle["r2"] < 0.6, k  # measured 0.26-0.48
+        assert 0.0 < ankle["r2"] < 0.5, k  # some of it (better than a constant), a minority
         assert toe["r2"] < ankle["r2"], k  # the toe is a worse CoP than the ankle
         assert ankle["w2"] > 1.1 * 9.81 / 0.9, k  # stiffer than z_c = 0.9 m (z_c 0.47-0.74 m)

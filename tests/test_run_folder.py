@@ -53,7 +53,7 @@ def test_killed_simulation_leaves_no_half_run_and_the_earlier_run_intact(tmp_pat
     out.mkdir()
     (out / "metrics.json").write_text('{"earlier": true}')
     proc = subprocess.Popen(
-        [sys.executable, "-m", "diagrams.cli", "simulate", "--scenario", "sim-velocity", "--duration", "600",
+        [sys.executable, "-m", "pbdr", "simulate", "--scenario", "sim-velocity", "--duration", "600",
          "--out", str(out), "--force", "--quiet"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -77,7 +77,7 @@ def test_killed_simulation_leaves_no_half_run_and_the_earlier_run_intact(tmp_pat
 def test_interrupted_simulation_cleans_up_its_temporary_folder(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "diagrams.cli", "simulate", "--scenario", "sim-velocity", "--duration", "600",
+        [sys.executable, "-m", "pbdr", "simulate", "--scenario", "sim-velocity", "--duration", "600",
          "--out", str(out), "--quiet"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,

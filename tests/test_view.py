@@ -25,7 +25,7 @@ CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrom
 def run_dir(tmp_path_factory):
     """A 2.5 s closed-loop run of sim-velocity (the leader takes its first steps)."""
     from diagrams.scenario import load_scenario
-    from diagrams.simulate import run
+    from analysis.runs import run
 
     out = tmp_path_factory.mktemp("viewrun")
     run(scenario=load_scenario("sim-velocity", ["sim.duration_s=2.5"]), out_dir=out, quiet=True, figures=False)

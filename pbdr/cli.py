@@ -27,6 +27,15 @@ class _OneLineParser(argparse.ArgumentParser):
         sys.exit(EXIT_BAD_INPUT)
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("pbdr")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "(not installed)"
+
+
 def _positive_seconds(text):
     """argparse type: a finite positive number of seconds."""
     import math
@@ -60,6 +69,7 @@ def _add_out_args(parser, default_name):
 
 def _parser():
     parser = _OneLineParser(prog="pbdr", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"pbdr {_version()}")
     verbs = parser.add_subparsers(dest="verb", required=True, parser_class=_OneLineParser)
 
     p = verbs.add_parser("simulate", help="simulate the follow diagram")
@@ -189,7 +199,7 @@ def _run(args) -> int:
     out = args.out or _default_out(args.verb, config.name)
     check_out_dir(out, args.force)
     if args.verb == "simulate":
-        from diagrams.simulate import run
+        from analysis.runs import run
 
         with atomic_run_folder(out, args.force) as tmp:
             metrics = run(scenario=config, out_dir=tmp, quiet=args.quiet, figures=not args.no_figures)

@@ -1,0 +1,1 @@
+"""The `pbdr` command line: the top layer, over `analysis/`, `diagrams/` and `systems/`."""
