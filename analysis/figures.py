@@ -16,15 +16,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from analysis.metrics import command_derivatives, tracking_errors  # noqa: E402
+from analysis.metrics import command_derivatives, target_beyond_bounds_share, tracking_errors  # noqa: E402
 from systems.lipm import unwrap_near  # noqa: E402
 from systems.mpc_qp import ACCELERATION, formulation_of_kind  # noqa: E402
 
 _AXES = ("x [m/s]", "y [m/s]", "θ [deg/s]")
 
 
-def _control_start(ax, t0):
-    ax.axvline(t0, color="tab:green", linestyle=":", linewidth=1.2)
+def _control_start(ax, t0, label=None):
+    ax.axvline(t0, color="tab:green", linestyle=":", linewidth=1.2, label=label)
 
 
 def _phase_strip(ax, t, phase):
@@ -101,7 +101,12 @@ def plot_commands(log, config, path):
         other = np.vstack([np.zeros((1, 3)), command_derivatives(u, c.dt)[0]])
         titles = ("velocity commands", "accelerations (numerical differentiation)")
         units = _AXES, ("x [m/s²]", "y [m/s²]", "θ [deg/s²]")
-    fig, axes = plt.subplots(3, 2, figsize=(11, 6.5), sharex=True)
+    fig = plt.figure(figsize=(11, 8.5))
+    grid = fig.add_gridspec(4, 2, height_ratios=[1, 1, 1, 1.2])
+    axes = np.empty((3, 2), dtype=object)
+    for i in range(3):
+        for col in range(2):
+            axes[i, col] = fig.add_subplot(grid[i, col], sharex=axes[0, 0] if (i or col) else None)
     for i in range(3):
         for col, (values, bound) in enumerate(((series, first), (other, second))):
             ax = axes[i, col]
@@ -112,12 +117,35 @@ def plot_commands(log, config, path):
             ax.set_ylabel(units[col][i])
             if i == 0:
                 ax.set_title(titles[col])
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    fig.suptitle(f"{config.name}: commands and bounds")
+    _plot_reach(fig.add_subplot(grid[3, :], sharex=axes[0, 0]), log, config)
+    fig.suptitle(f"{config.name}: commands (blue) and their bounds (dotted)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _plot_reach(ax, log, config):
+    """The target's own motion against the robot's bounds: per kind, the largest ratio over
+    the axes of |derivative| / bound (above 1: no follower within the bounds keeps up)."""
+    c = config.controller
+    t = log["t"]
+    velocity = log["leader_tracked_frame_velocity"] if "leader_tracked_frame_velocity" in log else \
+        np.gradient(log["leader_tracked_frame"], t, axis=0)
+    accel = np.gradient(velocity, t, axis=0)
+    v_max, a_max = np.asarray(c.v_max, float), np.asarray(c.a_max, float)
+    share = target_beyond_bounds_share(log, config)
+    ratios = (("velocity", np.max(np.abs(velocity[:, :2]) / v_max[:2], axis=1), "tab:blue"),
+              ("acceleration", np.max(np.abs(accel[:, :2]) / a_max[:2], axis=1), "tab:orange"),
+              ("yaw rate", np.abs(velocity[:, 2]) / math.radians(v_max[2]), "tab:green"))
+    for (label, ratio, color), key in zip(ratios, ("velocity", "acceleration", "yaw_rate")):
+        ax.plot(t, ratio, color=color, linewidth=0.8,
+                label=f"target {label} / bound ({100 * share[key]:.1f}% of samples above 1)")
+    ax.axhline(1.0, color="k", linestyle=":", linewidth=1.0, label="the robot's bound")
+    _control_start(ax, config.sim.control_start_s, label="control start (every panel)")
+    ax.set_ylabel("target / bound")
+    ax.set_xlabel("t [s]")
+    ax.set_title("reach: the truth target's own motion against the robot's bounds (largest axis)")
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
 
 
 def plot_path(log, config, path):

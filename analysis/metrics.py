@@ -123,6 +123,35 @@ def saturation_share(checks, fraction: float = 0.99) -> dict:
     }
 
 
+def target_beyond_bounds_share(log, config) -> dict:
+    """How much of the target's own motion lies beyond what the robot's bounds allow.
+
+    Per kind, the share of samples from the control start on where the truth tracked frame's
+    own derivative exceeds the robot's bound on some axis: `velocity` (x or y speed above
+    v_max), `acceleration` (x or y acceleration above a_max, central differences of the
+    velocity), `yaw_rate` (heading rate above v_max's heading entry). A share above zero
+    means that no follower within these bounds can stay on the target all the time.
+    """
+    c = config.controller
+    t = log["t"]
+    keep = t >= config.sim.control_start_s - 1e-9
+    if "leader_tracked_frame_velocity" in log:
+        velocity = log["leader_tracked_frame_velocity"]
+    else:
+        velocity = np.gradient(log["leader_tracked_frame"], t, axis=0)
+    if len(t) < 3 or not keep.any():
+        return {"velocity": 0.0, "acceleration": 0.0, "yaw_rate": 0.0}
+    accel = np.gradient(velocity, t, axis=0)
+    v_max = np.asarray(c.v_max, dtype=float)
+    a_max = np.asarray(c.a_max, dtype=float)
+    velocity, accel = velocity[keep], accel[keep]
+    return {
+        "velocity": float(np.mean(np.any(np.abs(velocity[:, :2]) > v_max[:2], axis=1))),
+        "acceleration": float(np.mean(np.any(np.abs(accel[:, :2]) > a_max[:2], axis=1))),
+        "yaw_rate": float(np.mean(np.abs(velocity[:, 2]) > math.radians(v_max[2]))),
+    }
+
+
 def compute_metrics(log, config, wall_time_s: float) -> dict:
     """All `metrics.json` keys of DESIGN.md, plus a few extras.
 
@@ -186,6 +215,8 @@ def compute_metrics(log, config, wall_time_s: float) -> dict:
         },
         "mpc_solve_ms_p50": float(np.percentile(solve_ms, 50)) if solve_ms.size else None,
         "mpc_solve_ms_p99": float(np.percentile(solve_ms, 99)) if solve_ms.size else None,
+        "mpc_solve_ms_p999": float(np.percentile(solve_ms, 99.9)) if solve_ms.size else None,
+        "target_beyond_bounds_share": target_beyond_bounds_share(log, config),
         "mpc_failures": int(np.sum(status[active, 0] > 0.5)),
         "realtime_factor": float(duration / wall_time_s) if wall_time_s > 0 else None,
         "wall_time_s": float(wall_time_s),

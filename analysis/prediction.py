@@ -8,9 +8,9 @@
 - `plot_prediction`: a Fig. 2 style figure.
 - `run_predict`: what `pbdr predict` runs, for a scenario's leader or a recorded CSV.
 
-The estimator is fed the same measurement stream the diagram would produce (sensor sample
-times, truth interpolated, Gaussian noise of the sensor config), through the same
-`systems.estimator.EstimatorCore` the `DancerEstimator` block calls.
+The estimator runs as it does in the loop: the leader, sensor and `DancerEstimator` blocks of
+the scenario (`diagrams.estimation`, open loop), every sensor kind and period; the truth
+motion (synthetic or recorded) is replayed by the leader block.
 
 Position errors are errors of the predicted waist (= model CoM) position on the floor;
 the tracked frame p_h (d ahead) is reported as well (`target_pos_rmse_m`).
@@ -27,6 +27,7 @@ import numpy as np
 
 from systems import lipm
 from systems.lipm import TH, THD, XD, YD, X, Y
+from systems.recorded_phases import ankle_contact, median3, phases_from_contacts
 from systems.paper_tables import TABLE_I_PROCESS_STD, TABLE_I_UNITS, TABLE_II_PREDICTION_RMSE
 
 
@@ -207,77 +208,27 @@ def zero_phase_lowpass(x, dt, cutoff_hz):
     return filtfilt(b, a, x, axis=0)
 
 
-def median3(x):
-    """Median of three neighbours along axis 0 (removes single-frame glitches)."""
-    x = np.asarray(x, dtype=float)
-    out = x.copy()
-    out[1:-1] = np.median(np.stack([x[:-2], x[1:-1], x[2:]]), axis=0)
-    return out
-
-
 def motion_from_trajectory(traj, contact_height_m=0.03, contact_speed_mps=0.35,
                            smoothing_s=0.05, min_phase_s=0.03, contact_rule="ankle", toes=None) -> Motion:
-    """Truth phases of a recorded trajectory from its feet (SOURCES.md's contact rule).
-
-    A foot is in contact when its ankle is within `contact_height_m` of its low height (5th
-    percentile) and its horizontal speed (smoothed over `smoothing_s`) is below
-    `contact_speed_mps`. One foot in contact: single support on it; both: double support
-    (support: the foot that landed last); none (a hop or a pivot glitch): double support.
-    Phases shorter than `min_phase_s` are merged into their neighbours. Non-causal: this is
-    the truth labelling of the analysis, never used by the estimator.
+    """A recorded trajectory with its truth phases from the feet (`systems.recorded_phases`).
 
     `contact_rule` (with `toes`, the (ltoe, rtoe) (K, 3) end sites of an `_ext` file):
-    "ankle" (the rule above), "ankle_or_toe" or "height" (`analysis.real_data.contact_masks`).
+    "ankle" (SOURCES.md's rule, `systems.recorded_phases.ankle_contact`), "ankle_or_toe" or
+    "height" (`analysis.real_data.contact_masks`). Non-causal: the truth labelling of the
+    analysis, never used by the estimator.
     """
     t = np.asarray(traj.t, dtype=float)
-    dt = float(np.median(np.diff(t)))
     feet = [np.asarray(traj.lfoot, dtype=float), np.asarray(traj.rfoot, dtype=float)]
-    contact = []
-    win = max(1, int(round(smoothing_s / dt)))
-    kernel = np.ones(win) / win
-    if contact_rule != "ankle":
+    if contact_rule == "ankle":
+        contact = [ankle_contact(t, f, contact_height_m, contact_speed_mps, smoothing_s) for f in feet]
+    else:
         from analysis.real_data import contact_masks
 
         med = [np.column_stack([median3(f[:, :2]), f[:, 2]]) for f in feet]
         tmed = None if toes is None else [np.column_stack([median3(np.asarray(x)[:, :2]), np.asarray(x)[:, 2]])
                                           for x in toes]
         contact = contact_masks(t, med, tmed, contact_rule, contact_height_m, contact_speed_mps, smoothing_s)
-    for f in feet if contact_rule == "ankle" else ():
-        xy = median3(f[:, :2])
-        v = np.gradient(xy, t, axis=0)
-        v = np.column_stack([np.convolve(v[:, j], kernel, mode="same") for j in range(2)])
-        speed = np.hypot(v[:, 0], v[:, 1])
-        low = np.percentile(f[:, 2], 5)
-        contact.append((f[:, 2] < low + contact_height_m) & (speed < contact_speed_mps))
-    cl, cr = contact
-    K = len(t)
-    ds = np.ones(K, dtype=bool)
-    support = np.zeros(K, dtype=int)
-    last = 0
-    for k in range(K):
-        if cl[k] and not cr[k]:
-            ds[k], last = False, 0
-        elif cr[k] and not cl[k]:
-            ds[k], last = False, 1
-        else:
-            if k > 0 and cl[k] and cr[k]:
-                # the foot that was in the air before is the one receiving the weight
-                if not cl[k - 1]:
-                    last = 0
-                elif not cr[k - 1]:
-                    last = 1
-        support[k] = last
-    # merge very short phases
-    nmin = max(1, int(round(min_phase_s / dt)))
-    label = np.where(ds, 2, support)
-    start = 0
-    for k in range(1, K + 1):
-        if k == K or label[k] != label[start]:
-            if k - start < nmin and start > 0:
-                label[start:k] = label[start - 1]
-            start = k
-    ds = label == 2
-    support = np.where(ds, support, label)
+    support, ds = phases_from_contacts(t, contact[0], contact[1], min_phase_s)
     waist = np.column_stack([traj.pelvis[:, 0], traj.pelvis[:, 1], traj.pelvis_yaw])
     return Motion(t=t, waist_pose=waist, left_foot=feet[0], right_foot=feet[1], support=support,
                   double_support=ds, source=getattr(traj, "source", ""))
@@ -555,39 +506,81 @@ def plot_horizons(path, result, title=""):
     plt.close(fig)
 
 
-def predict_motion(config, motion, horizons, seed=0, sensor_noise=True, predictor=None):
-    """Sensor stream -> EstimatorCore -> Table II for a truth motion (Motion/LeaderMotion)."""
-    from systems.estimator import run_core
-    from systems.lrf import sample_motion, sample_times
+def _with(config, **sections):
+    """A copy of `config` with some sections' fields replaced: _with(c, sim={"seed": 3})."""
+    changes = {name: dataclasses.replace(getattr(config, name), **fields) for name, fields in sections.items()}
+    return dataclasses.replace(config, **changes)
+
+
+def noise_free(config):
+    """`config` with its sensor's noise off (mocap noise 0; lrf_scan ideal ranges, no drop-outs)."""
+    sensor = config.sensor
+    return _with(config, sensor={
+        "noise": dataclasses.replace(sensor.noise, waist_position_std_m=0.0, waist_heading_std_deg=0.0,
+                                     foot_position_std_m=0.0),
+        "lrf": dataclasses.replace(sensor.lrf, range_noise_scale=0.0, dropout_probability=0.0)})
+
+
+def as_leader_motion(motion, z_c: float):
+    """A LeaderMotion to replay for `motion` (a LeaderMotion already, or a `Motion`)."""
+    from systems.leader import LeaderMotion, leader_motion_from_samples
+
+    if isinstance(motion, LeaderMotion):
+        return motion
+    dts = np.diff(motion.t)
+    if not np.allclose(dts, np.median(dts), rtol=1e-6, atol=1e-9):
+        motion = resample_motion(motion, float(np.median(dts)))
+    return leader_motion_from_samples(motion.t, motion.waist_pose, motion.left_foot, motion.right_foot,
+                                      motion.support, motion.double_support, z_c=z_c)
+
+
+def predict_motion(config, motion, horizons, sensor_noise=True, predictor=None):
+    """Leader -> sensor -> DancerEstimator blocks (open loop) -> Table II for a truth motion.
+
+    Args:
+        config: the scenario; its sensor, estimator and controller (N, dt, d) run, seeded by
+            sim.seed.
+        motion: the truth (LeaderMotion or Motion), replayed by the leader block.
+        horizons: horizons T [s].
+        sensor_noise: False turns the sensor's noise off.
+        predictor: another `estimator.predictor` than the scenario's (same measurements).
+
+    Returns:
+        (result, errors, run): the prediction.json dict, the per-horizon errors, and the
+        estimation log of `diagrams.estimation.simulate_estimation` restricted to the
+        periods that made a prediction from a new sample.
+    """
+    from diagrams.estimation import simulate_estimation
+    from systems.phase import agreement
 
     dt = config.controller.dt
-    if abs(config.sensor.period_s - dt) > 1e-12:
-        raise ValueError("prediction analysis assumes sensor.period_s == controller.dt")
     n_max = max(int(round(T / dt)) for T in horizons)
-    rng = np.random.default_rng(seed) if sensor_noise else None
-    ts = sample_times(config.sensor, motion.t[-1] - motion.t[0], motion.t[0])
-    meas = sample_motion(motion.t, motion.waist_pose, motion.left_foot, motion.right_foot,
-                         config.sensor, rng, t_samples=ts)
-    run = run_core(config, meas["t"], meas["waist"], meas["feet"], N=max(n_max, config.controller.N),
-                   predictor=predictor)
+    run_config = config if sensor_noise else noise_free(config)
+    if predictor is not None:
+        run_config = _with(run_config, estimator={"predictor": predictor})
+    run = simulate_estimation(run_config, motion=as_leader_motion(motion, config.dancer.z_c),
+                              N=max(n_max, config.controller.N))
+    # One row per prediction from a new sample: the first period after each sample.
+    pt = run["prediction_time"]
+    keep = np.isfinite(pt)
+    keep[1:] &= pt[1:] != pt[:-1]
+    run = {k: v[keep] for k, v in run.items()}
+    sample_t = run["prediction_time"]
     scored = ~np.asarray(motion.double_support, dtype=bool)
     if getattr(motion, "valid", None) is not None:
         scored &= np.asarray(motion.valid, dtype=bool)  # recording artefacts left out of the scores
     result, errors = evaluate_prediction(
-        motion.t, motion.waist_pose, scored, meas["t"],
+        motion.t, motion.waist_pose, scored, sample_t,
         run["predicted_states"], run["baseline_states"], horizons, dt, d=config.controller.d)
-    # phase detection agreement on the sensor samples
-    from systems.phase import agreement
-
-    idx = np.clip(np.searchsorted(motion.t, meas["t"] + 1e-9) - 1, 0, len(motion.t) - 1)
+    idx = np.clip(np.searchsorted(motion.t, sample_t + 1e-9) - 1, 0, len(motion.t) - 1)
     result["phase_agreement"] = agreement(run["double_support"], run["support"],
                                           np.asarray(motion.double_support)[idx], np.asarray(motion.support)[idx])
     ss_est, _ = evaluate_prediction(
-        motion.t, motion.waist_pose, scored, meas["t"],
+        motion.t, motion.waist_pose, scored, sample_t,
         run["predicted_states"], run["baseline_states"], horizons, dt, d=config.controller.d,
         predicted_ss=~run["double_support"])
     result["estimator_ss_only"] = {k: ss_est[k] for k in ("pos_rmse_m", "ang_rmse_deg", "samples", "baselines")}
-    return result, errors, meas, run
+    return result, errors, run
 
 
 def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(0.1, 0.2, 0.3), seed=0,
@@ -619,7 +612,6 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
         the prediction.json dict.
     """
     from diagrams.scenario import load_scenario
-    from systems.estimator import dancer_params
 
     trajectory_options = None
     if config is None:
@@ -633,9 +625,9 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     horizons = [float(h) for h in horizons]
-    params = dancer_params(config)
+    params = config.dancer  # the estimator's nominal model, Table III
     if trajectory_csv is not None and trajectory is None:
-        from analysis.trajectory_csv import read_trajectory_csv
+        from diagrams.trajectory_csv import read_trajectory_csv
 
         trajectory = read_trajectory_csv(trajectory_csv)
     upper = None
@@ -666,11 +658,12 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
         from systems.leader import generate_leader_motion
 
         leader_seed = config.leader.seed if config.leader.seed is not None else int(seed)
-        motion = generate_leader_motion(config.leader, leader_seed)
+        motion = generate_leader_motion(config.leader, leader_seed, duration_s=config.sim.duration_s)
         source = f"scenario {config.name}, leader seed {leader_seed}"
         noise_id = process_noise_from_motion(motion, params, config.controller.dt)
         noise_id["true_cop_frame"] = process_noise_from_motion(motion, params, config.controller.dt, "true")
-    result, errors, meas, run = predict_motion(config, motion, horizons, seed=seed, sensor_noise=sensor_noise)
+    config = _with(config, sim={"seed": int(seed)})
+    result, errors, run = predict_motion(config, motion, horizons, sensor_noise=sensor_noise)
     if trajectory is not None:
         # control: CV from the EKF's own state (is a gain of (4) the model's or the filter's?)
         est = run["estimated_state"]
@@ -682,19 +675,19 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
         scored = ~np.asarray(motion.double_support, dtype=bool)
         if motion.valid is not None:
             scored &= motion.valid
-        ctrl, _ = evaluate_prediction(motion.t, motion.waist_pose, scored, meas["t"], cv_ekf, run["baseline_states"],
+        ctrl, _ = evaluate_prediction(motion.t, motion.waist_pose, scored, run["prediction_time"], cv_ekf,
+                                      run["baseline_states"],
                                       horizons, config.controller.dt, d=config.controller.d)
         result["control_cv_of_ekf_state"] = {k: ctrl[k] for k in ("pos_rmse_m", "ang_rmse_deg")}
     # the other predictor on the same measurement stream, for comparison
-    from systems.estimator import EstimatorCore, PREDICTORS
+    from systems.estimator import PREDICTORS
 
-    used = EstimatorCore(config, N=1).predictor
+    used = config.estimator.predictor
     result["predictor"] = used
     result["variants"] = {}
     for other in PREDICTORS:
         if other != used:
-            r, _, _, _ = predict_motion(config, motion, horizons, seed=seed, sensor_noise=sensor_noise,
-                                        predictor=other)
+            r, _, _ = predict_motion(config, motion, horizons, sensor_noise=sensor_noise, predictor=other)
             result["variants"][other] = {k: r[k] for k in ("pos_rmse_m", "ang_rmse_deg", "target_pos_rmse_m",
                                                             "samples")}
     result["source"] = source
@@ -710,7 +703,7 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
     (out_dir / "prediction.json").write_text(json.dumps(result, indent=2))
     plot_horizons(out_dir / "prediction_horizons.png", result, title=source)
     h_plot = min(horizons, key=lambda h: abs(h - 0.1))
-    plot_prediction(out_dir / "prediction.png", meas["t"], errors, h_plot, motion.t, motion.waist_pose,
+    plot_prediction(out_dir / "prediction.png", run["prediction_time"], errors, h_plot, motion.t, motion.waist_pose,
                     title=f"{source}: prediction T = {h_plot} s (gaps: double support)")
     if not quiet:
         print(format_table(result, f"Prediction RMSE over single support ({source}), paper Table II beside"))

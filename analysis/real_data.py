@@ -241,7 +241,8 @@ def contact_masks(t, feet, toes=None, rule="ankle", height_m=0.03, speed_mps=0.3
 
 
 def _lowpass(x, dt, cutoff_hz):
-    from analysis.prediction import median3, zero_phase_lowpass
+    from analysis.prediction import zero_phase_lowpass
+    from systems.recorded_phases import median3
 
     return zero_phase_lowpass(median3(np.asarray(x, dtype=float)), dt, cutoff_hz)
 
@@ -316,7 +317,7 @@ def truth_state_prediction(motion, horizons=(0.1, 0.2, 0.3), params=None, toes=N
         "cv": (pos cm, heading deg), "samples": n}}; "inside": the horizon ends in the same
         single support it starts in.
     """
-    from analysis.prediction import median3
+    from systems.recorded_phases import median3
 
     params = params or lipm.DancerParams()
     t = np.asarray(motion.t, dtype=float)
@@ -410,7 +411,7 @@ def fit_lipm_omega2(motion, toes=None, cop="ankle", cutoff_hz=6.0, margin_s=0.5,
 def load_take(data_dir, take, repair=True, contact_rule="ankle"):
     """(motion, toes, repair counts) of a take's 100 Hz file, glitches repaired if asked."""
     from analysis.prediction import motion_from_trajectory
-    from analysis.trajectory_csv import read_trajectory_csv
+    from diagrams.trajectory_csv import read_trajectory_csv
 
     traj = read_trajectory_csv(take_path(data_dir, take))
     info = {}

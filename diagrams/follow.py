@@ -27,6 +27,7 @@ LOGGED_SIGNALS = {
     "leader_waist_pose": ("leader", "waist_pose"),
     "leader_waist_velocity": ("leader", "waist_velocity"),
     "leader_tracked_frame": ("leader", "tracked_frame"),
+    "leader_tracked_frame_velocity": ("leader", "tracked_frame_velocity"),
     "leader_phase": ("leader", "phase"),
     "leader_left_foot": ("leader", "left_foot"),
     "leader_right_foot": ("leader", "right_foot"),

@@ -17,6 +17,8 @@ import sys
 from pathlib import Path
 
 EXIT_BAD_INPUT = 2
+# Seconds of the scenario leader's motion that `pbdr predict` scores unless --duration is given.
+PREDICT_DURATION_S = 30.0
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -88,7 +90,8 @@ def _parser():
     p.add_argument("--horizons", type=_positive_seconds, nargs="+", default=[0.1, 0.2, 0.3],
                    help="prediction horizons T [s]")
     p.add_argument("--no-noise", action="store_true", help="feed the estimator noise-free measurements")
-    p.add_argument("--duration", type=float, default=None, help="seconds of leader motion (scenario only)")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"seconds of leader motion (scenario only; sets sim.duration_s, default {PREDICT_DURATION_S:g})")
     _add_out_args(p, "predict")
 
     p = verbs.add_parser("leader", help="the truth leader's motion alone")
@@ -121,9 +124,20 @@ def _config(args):
     overrides = list(args.overrides)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"sim.seed={args.seed}")
-    if getattr(args, "duration", None) is not None:
-        overrides.append(f"sim.duration_s={args.duration}")
+    duration = getattr(args, "duration", None)
+    if duration is None and args.verb == "predict":
+        duration = PREDICT_DURATION_S
+    if duration is not None:
+        overrides.append(f"sim.duration_s={duration}")
     return load_scenario(args.scenario, overrides)
+
+
+def _reach_line(share: dict) -> str:
+    """The summary line on how much of the target's motion the robot's bounds cannot follow."""
+    text = ", ".join(f"{kind} {100 * value:.1f}%" for kind, value in share.items())
+    if max(share.values()) > 0.0:
+        return f"target beyond the robot's bounds: {text} of samples (no follower within them can keep up there)"
+    return f"target within the robot's bounds ({text} beyond)"
 
 
 def _default_out(verb, config_name):
@@ -136,7 +150,7 @@ def _run(args) -> int:
     from analysis.run_folder import RunFolderError, atomic_run_folder, check_out_dir, record_run
 
     if args.verb == "predict" and args.trajectory is not None:
-        from analysis.trajectory_csv import read_trajectory_csv
+        from diagrams.trajectory_csv import read_trajectory_csv
 
         trajectory = read_trajectory_csv(args.trajectory)
         from analysis.prediction import run_predict
@@ -208,6 +222,7 @@ def _run(args) -> int:
             f"ang_err_mean {metrics['ang_err_mean_deg']:.2f} deg, "
             f"bound_violations {metrics['bound_violations']}, mpc_failures {metrics['mpc_failures']}"
         )
+        print("  " + _reach_line(metrics["target_beyond_bounds_share"]))
     elif args.verb == "predict":
         from analysis.prediction import run_predict
 
@@ -250,7 +265,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from analysis.run_folder import RunFolderError
     from analysis.sweep import SweepError
-    from analysis.trajectory_csv import TrajectoryError
+    from diagrams.trajectory_csv import TrajectoryError
     from analysis.view import ViewError
     from diagrams.scenario import ScenarioError
 

@@ -742,6 +742,68 @@ def generate_leader_motion(config, seed: int, dt_s: float = 0.001, duration_s: f
     )
 
 
+def leader_motion_from_samples(t, waist_pose, left_foot, right_foot, support, double_support,
+                               z_c: float = 0.9, source_seed: int = -1) -> LeaderMotion:
+    """A LeaderMotion of samples that were not simulated here (a recording, a test motion).
+
+    What a recording holds is kept as it is: the waist pose, the feet and the phase
+    labels. What it does not hold is derived and says so: velocities and the CoM
+    acceleration by central differences (`np.gradient`), the CoM at the waist at height
+    `z_c`, the CoP at the stance foot (in double support the foot that takes the weight),
+    no footholds, zero torques (`tau_z`, `alpha_s`: a recording has no dynamics).
+
+    Args:
+        t: (K,) sample times on a uniform grid [s].
+        waist_pose: (K, 3) waist x, y [m], heading [rad] in W (unwrapped here).
+        left_foot, right_foot: (K, 2) or (K, 3) foot positions in W [m].
+        support: (K,) stance foot (0 left, 1 right); double_support: (K,) bool.
+        z_c: CoM height [m] (the estimator's model value unless known).
+        source_seed: recorded in `seed` (-1: not a seeded simulation).
+
+    Raises:
+        ValueError: times not uniform, or arrays of other lengths.
+    """
+    t = np.asarray(t, dtype=float)
+    K = len(t)
+    if K < 2:
+        raise ValueError("a motion needs at least two samples")
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    if not (dt > 0 and np.allclose(dts, dt, rtol=1e-6, atol=1e-9)):
+        raise ValueError("leader samples must be on a uniform time grid")
+    waist = np.array(waist_pose, dtype=float)
+    waist[:, 2] = np.unwrap(waist[:, 2])
+
+    def feet3(f):
+        f = np.asarray(f, dtype=float)
+        return np.column_stack([f[:, :2], f[:, 2] if f.shape[1] > 2 else np.zeros(K)])
+
+    left, right = feet3(left_foot), feet3(right_foot)
+    support = np.asarray(support, dtype=int)
+    ds = np.asarray(double_support, dtype=bool)
+    for name, a in (("waist_pose", waist), ("left_foot", left), ("right_foot", right),
+                    ("support", support), ("double_support", ds)):
+        if len(a) != K:
+            raise ValueError(f"{name} has {len(a)} samples, t has {K}")
+    velocity = np.gradient(waist, t, axis=0)
+    zeros = np.zeros((K, 1))
+    com = np.column_stack([waist[:, :2], np.full(K, float(z_c))])
+    com_velocity = np.column_stack([velocity[:, :2], zeros])
+    com_acceleration = np.column_stack([np.gradient(velocity[:, :2], t, axis=0), zeros])
+    stance = np.where(support[:, None] == 0, left, right)
+    swing = np.where(support[:, None] == 0, right, left)
+    cop = np.column_stack([stance[:, :2], zeros])
+    state_w = np.column_stack([waist[:, 0], velocity[:, 0], waist[:, 1], velocity[:, 1], waist[:, 2], velocity[:, 2]])
+    return LeaderMotion(
+        t=t.copy(), com=com, com_velocity=com_velocity, waist_pose=waist, waist_velocity=velocity,
+        left_foot=left, right_foot=right, support=support.copy(), double_support=ds.copy(), cop=cop,
+        model_state=lipm.world_to_cop(state_w, stance[:, :2]), footholds=[], swing_foot=swing,
+        com_acceleration=com_acceleration, tau_z=np.zeros(K), alpha_s=np.zeros(K),
+        step_index=np.full(K, -1), pelvis_height=np.full(K, float(z_c)),
+        params=lipm.DancerParams(z_c=float(z_c)), dt=dt, seed=int(source_seed),
+    )
+
+
 # ---------------------------------------------------------------------------------------
 # Drake system.
 
@@ -874,7 +936,8 @@ class WaltzLeader(LeafSystem):
 LEADER_MARGIN_S = 1.0  # motion generated beyond sim.duration_s
 
 
-def add_leader(builder, leader_config: LeaderConfig, *, seed: int, duration_s: float, d: float) -> WaltzLeader:
+def add_leader(builder, leader_config: LeaderConfig, *, seed: int, duration_s: float, d: float,
+               motion: Optional[LeaderMotion] = None) -> WaltzLeader:
     """Adds a truth leader dancing `leader_config` to a DiagramBuilder.
 
     Args:
@@ -883,9 +946,12 @@ def add_leader(builder, leader_config: LeaderConfig, *, seed: int, duration_s: f
         seed: the leader's seed (timing, step length and body spread).
         duration_s: motion is generated for this long plus LEADER_MARGIN_S [s].
         d: distance of the tracked frame ahead of the waist [m].
+        motion: a motion to replay instead of generating one (`leader_config`, `seed` and
+            `duration_s` are then unused).
 
     Returns:
         The WaltzLeader block.
     """
-    motion = generate_leader_motion(leader_config, seed, duration_s=duration_s + LEADER_MARGIN_S)
+    if motion is None:
+        motion = generate_leader_motion(leader_config, seed, duration_s=duration_s + LEADER_MARGIN_S)
     return builder.AddSystem(WaltzLeader(motion, d))

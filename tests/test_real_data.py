@@ -10,7 +10,7 @@ import pytest
 
 from analysis import real_data
 from analysis.prediction import synthetic_lipm_motion
-from analysis.trajectory_csv import RecordedTrajectory
+from diagrams.trajectory_csv import RecordedTrajectory
 from systems.lipm import DancerParams
 
 CMU = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cmu_salsa"

@@ -1,0 +1,113 @@
+"""The estimation diagram: the follow diagram's leader, sensor and estimator, open loop.
+
+    leader ──► sensor ──► DancerEstimator ──► loggers
+      └─ tracked_frame ─► sensor.robot_pose  (the scanners ride on an ideal follower at p_h)
+
+The same blocks and the same parameters as `build_follow_diagram` (`diagrams.params`), so
+`pbdr predict` measures the estimator that runs in the loop, for every sensor kind and
+period. The robot that carries the sensor is replaced by the leader's truth tracked frame:
+an ideal follower, so that the prediction is measured apart from the controller. No math
+here; the scores are the analysis layer's (`analysis.prediction`).
+"""
+
+import dataclasses
+from typing import Dict, Optional
+
+import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from diagrams import params
+from diagrams.scenario import ScenarioConfig
+from systems.estimator import add_estimator
+from systems.leader import LeaderMotion, add_leader
+from systems.lrf import add_sensor
+
+# Estimator ports logged at every estimator period (log name = port name).
+ESTIMATOR_SIGNALS = ("predicted_states", "baseline_states", "estimated_state", "estimated_phase",
+                     "prediction_time")
+
+
+@dataclasses.dataclass
+class EstimationHandles:
+    """What `build_estimation_diagram` made."""
+
+    leader: LeafSystem
+    sensor: LeafSystem
+    estimator: LeafSystem
+    loggers: Dict[str, VectorLogSink]
+
+
+def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,
+                             N: Optional[int] = None):
+    """Builds leader -> sensor -> estimator for `config`, logging the estimator.
+
+    Args:
+        config: the resolved scenario (its leader is used unless `motion` is given).
+        motion: a leader motion to replay (a recording, a test motion).
+        N: predictor steps (default controller.N); the constant-velocity baseline is kept.
+
+    Returns:
+        (diagram, handles): the Diagram named "EstimationDiagram" and EstimationHandles.
+    """
+    builder = DiagramBuilder()
+    leader = add_leader(builder, **params.leader_params(config), motion=motion)
+    sensor = add_sensor(builder, **params.sensor_params(config))
+    estimator = add_estimator(builder, params.estimator_params(config, N=N, keep_baseline=True))
+    for name in ("waist_pose", "left_foot", "right_foot"):
+        builder.Connect(leader.GetOutputPort(name), sensor.GetInputPort(name))
+    if sensor.HasInputPort("robot_pose"):
+        builder.Connect(leader.GetOutputPort("tracked_frame"), sensor.GetInputPort("robot_pose"))
+    for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
+        builder.Connect(sensor.GetOutputPort(name), estimator.GetInputPort(name))
+    loggers = {}
+    for name in ESTIMATOR_SIGNALS:
+        logger = LogVectorOutput(estimator.GetOutputPort(name), builder, config.controller.dt)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+    diagram = builder.Build()
+    diagram.set_name("EstimationDiagram")
+    return diagram, EstimationHandles(leader=leader, sensor=sensor, estimator=estimator, loggers=loggers)
+
+
+def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,
+                        N: Optional[int] = None, duration_s: Optional[float] = None) -> dict:
+    """Runs the estimation diagram and returns its log.
+
+    Args:
+        config: the resolved scenario (sim.seed seeds the sensor noise).
+        motion: a leader motion to replay; its duration caps the run.
+        N: predictor steps (default controller.N).
+        duration_s: simulated time (default sim.duration_s, at most the motion's end).
+
+    Returns:
+        dict of arrays, one row per estimator period (each row is the estimator's output
+        after its latest update): "t" (M,), "prediction_time" (M,) the sample time the
+        predictions start from, "predicted_states" and "baseline_states" (M, N, 6) in W
+        (row j at prediction_time + (j + 1) dt), "estimated_state" (M, 6),
+        "double_support" (M,) bool, "support" (M,) int.
+    """
+    diagram, handles = build_estimation_diagram(config, motion=motion, N=N)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.SetRandomContext(context, RandomGenerator(config.sim.seed))
+    end = config.sim.duration_s if duration_s is None else duration_s
+    if motion is not None:
+        end = min(end, float(motion.t[-1]))
+    simulator.AdvanceTo(end)
+    data = {name: handles.loggers[name].FindLog(simulator.get_context()) for name in ESTIMATOR_SIGNALS}
+    t = np.array(data[ESTIMATOR_SIGNALS[0]].sample_times())
+    rows = {name: np.array(d.data()).T for name, d in data.items()}
+    n = rows["predicted_states"].shape[1] // 6
+    phase = rows["estimated_phase"]
+    return {
+        "t": t,
+        "prediction_time": rows["prediction_time"][:, 0],
+        "predicted_states": rows["predicted_states"].reshape(len(t), n, 6),
+        "baseline_states": rows["baseline_states"].reshape(len(t), n, 6),
+        "estimated_state": rows["estimated_state"],
+        "double_support": phase[:, 0] > 0.5,
+        "support": np.round(phase[:, 1]).astype(int),
+    }
