@@ -53,7 +53,10 @@ def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderM
         (diagram, handles): the Diagram named "EstimationDiagram" and EstimationHandles.
     """
     builder = DiagramBuilder()
-    leader = add_leader(builder, **params.leader_params(config), motion=motion)
+    leader_params = params.leader_params(config)
+    if motion is not None:
+        leader_params["motion"] = motion
+    leader = add_leader(builder, **leader_params)
     sensor = add_sensor(builder, **params.sensor_params(config))
     estimator = add_estimator(builder, params.estimator_params(config, N=N, keep_baseline=True))
     for name in ("waist_pose", "left_foot", "right_foot"):

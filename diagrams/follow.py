@@ -73,11 +73,12 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         (diagram, handles): the Diagram named "FollowDiagram" and a FollowHandles.
     """
     builder = DiagramBuilder()
-    leader = add_leader(builder, **params.leader_params(config))
+    leader_params = params.leader_params(config)
+    leader = add_leader(builder, **leader_params)
     sensor = add_sensor(builder, **params.sensor_params(config))
     estimator = add_estimator(builder, params.estimator_params(config))
     controller = add_controller(builder, params.controller_params(config))
-    base = add_omnibase(builder, **params.base_params(config))
+    base = add_omnibase(builder, **params.base_params(config, leader_params["motion"]))
 
     connect = builder.Connect
     for name in ("waist_pose", "left_foot", "right_foot"):

@@ -9,14 +9,19 @@ from __future__ import annotations
 
 import math
 
+from diagrams import recorded
 from diagrams.scenario import ScenarioConfig
 from systems.omnibase import command_kind_of_controller
 
 
 def leader_params(config: ScenarioConfig) -> dict:
-    """Keyword arguments of `systems.leader.add_leader` (besides the builder)."""
+    """Keyword arguments of `systems.leader.add_leader` (besides the builder); for leader.kind
+    recorded, `motion` is the recording (`diagrams.recorded`)."""
+    motion = None
+    if config.leader.kind == "recorded":
+        motion = recorded.load_recorded_leader(config.leader.trajectory, config.dancer.z_c)
     return dict(leader_config=config.leader, seed=config.leader_seed, duration_s=config.sim.duration_s,
-                d=config.controller.d)
+                d=config.controller.d, motion=motion)
 
 
 def sensor_params(config: ScenarioConfig) -> dict:
@@ -24,11 +29,29 @@ def sensor_params(config: ScenarioConfig) -> dict:
     return dict(sensor_config=config.sensor, seed=config.sim.seed)
 
 
-def base_params(config: ScenarioConfig) -> dict:
-    """Keyword arguments of `systems.omnibase.add_omnibase` (besides the builder)."""
+def base_params(config: ScenarioConfig, leader_motion=None) -> dict:
+    """Keyword arguments of `systems.omnibase.add_omnibase` (besides the builder).
+
+    Args:
+        config: the scenario.
+        leader_motion: for leader.kind recorded, the recording (`leader_params(...)["motion"]`;
+            loaded again if not given): the initial pose is then taken relative to its first
+            target pose (`diagrams.recorded`) unless robot.recorded_initial_pose is given.
+    """
     x, y, theta_deg = config.robot.initial_pose
+    pose = [x, y, math.radians(theta_deg)]
+    if config.leader.kind == "recorded":
+        if config.robot.recorded_initial_pose:
+            x, y, theta_deg = config.robot.recorded_initial_pose
+            pose = [x, y, math.radians(theta_deg)]
+        else:
+            if leader_motion is None:
+                leader_motion = leader_params(config)["motion"]
+            offset = recorded.first_target_offset(config.leader, config.leader_seed, config.controller.d,
+                                                  config.robot.initial_pose)
+            pose = recorded.recorded_initial_pose(leader_motion, config.controller.d, offset)
     return dict(command_kind=command_kind_of_controller(config.controller.kind),
-                servo_lag_s=config.robot.servo_lag_s, initial_pose=[x, y, math.radians(theta_deg)])
+                servo_lag_s=config.robot.servo_lag_s, initial_pose=pose)
 
 
 def estimator_params(config: ScenarioConfig):

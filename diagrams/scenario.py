@@ -101,6 +101,9 @@ class RobotConfig:
     # cycle (from 40 cm: still 20 cm mean error after 10 s, with a perfect predictor).
     initial_pose: List[float] = dataclasses.field(default_factory=lambda: [0.32, -0.03, 3.0])  # x m, y m, deg
     servo_lag_s: float = 0.0  # first-order velocity servo time constant; 0 = ideal
+    # leader.kind recorded: the robot's initial pose in W (x m, y m, deg); empty: as far from
+    # the recording's first target pose as initial_pose is from the synthetic leader's.
+    recorded_initial_pose: List[float] = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -153,6 +156,7 @@ _KINDS = {
     "estimator.predictor": ("paper", "phase_aware"),
     "controller.velocity_state": ("command", "measured"),
     "estimator.velocity_method": ("filtered", "polyfit", "kalman"),
+    "leader.kind": ("synthetic", "recorded"),
 }
 
 
@@ -229,6 +233,8 @@ def validate(config: ScenarioConfig) -> None:
         "robot.initial_pose": (config.robot.initial_pose, 3),
         "leader.start_pose": (config.leader.start_pose, 3),
     }
+    if config.robot.recorded_initial_pose:
+        lengths["robot.recorded_initial_pose"] = (config.robot.recorded_initial_pose, 3)
     for key, (value, n) in lengths.items():
         if len(value) != n:
             raise ScenarioError(f"{key} must have {n} entries, got {len(value)}")
@@ -463,7 +469,23 @@ def load_scenario(name_or_path: str, overrides: Optional[List[str]] = None) -> S
         validate(config)
     except ScenarioError as e:
         raise ScenarioError(f"{path}: {e}") from None
+    if config.leader.kind == "recorded":
+        _cap_at_recording(config)
     return config
+
+
+def _cap_at_recording(config: ScenarioConfig) -> None:
+    """leader.kind recorded: checks the trajectory file (a bad one is a ScenarioError naming
+    it) and caps sim.duration_s at the recording's length."""
+    from diagrams.trajectory_csv import TrajectoryError, read_trajectory_csv
+
+    if not config.leader.trajectory:
+        raise ScenarioError("leader.kind recorded needs leader.trajectory (a trajectory CSV)")
+    try:
+        trajectory = read_trajectory_csv(config.leader.trajectory)
+    except TrajectoryError as e:
+        raise ScenarioError(f"leader.trajectory: {e}") from None
+    config.sim.duration_s = min(config.sim.duration_s, float(trajectory.t[-1] - trajectory.t[0]))
 
 
 def dump_scenario(config: ScenarioConfig) -> str:

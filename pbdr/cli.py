@@ -75,7 +75,10 @@ def _parser():
     verbs = parser.add_subparsers(dest="verb", required=True, parser_class=_OneLineParser)
 
     p = verbs.add_parser("simulate", help="simulate the follow diagram")
-    _add_scenario_args(p)
+    _add_scenario_args(p, required=False)
+    p.add_argument("--trajectory", type=Path, default=None,
+                   help="the recorded world: replay this trajectory CSV as the leader (sets leader.kind "
+                        "recorded; the scenario, default sim-velocity, supplies sensor, controller and robot)")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (sets sim.duration_s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -119,9 +122,16 @@ def _parser():
 
 
 def _config(args):
-    from diagrams.scenario import load_scenario
+    from diagrams.scenario import ScenarioError, load_scenario
 
-    overrides = list(args.overrides)
+    overrides = []
+    trajectory = getattr(args, "trajectory", None)
+    if args.verb == "simulate":
+        if trajectory is not None:
+            overrides += ["leader.kind=recorded", f"leader.trajectory={_yaml_string(trajectory.resolve())}"]
+        elif args.scenario is None:
+            raise ScenarioError("give --scenario NAME|FILE or --trajectory CSV")
+    overrides += list(args.overrides)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"sim.seed={args.seed}")
     duration = getattr(args, "duration", None)
@@ -129,7 +139,12 @@ def _config(args):
         duration = PREDICT_DURATION_S
     if duration is not None:
         overrides.append(f"sim.duration_s={duration}")
-    return load_scenario(args.scenario, overrides)
+    return load_scenario(args.scenario or "sim-velocity", overrides)
+
+
+def _yaml_string(path) -> str:
+    """A path as a YAML string scalar (quoted: a path may look like a number or hold ': ')."""
+    return "'" + str(path).replace("'", "''") + "'"
 
 
 def _reach_line(share: dict) -> str:

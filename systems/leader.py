@@ -171,6 +171,12 @@ class LeaderConfig:
     )
     seed: Optional[int] = None  # None: use sim.seed
     start_pose: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])  # x m, y m, deg
+    # "synthetic": the waltz above, simulated here; "recorded": a recorded leader replayed from
+    # `trajectory` (a trajectory CSV, DESIGN.md; a relative path is taken from the working
+    # directory). A recording is kinematic: it cannot react to the robot. Only `kind`,
+    # `trajectory` and `seed` apply to it.
+    kind: str = "synthetic"
+    trajectory: str = ""
 
 
 
