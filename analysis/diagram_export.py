@@ -35,13 +35,13 @@ def render_dot(dot_path: Path, fmt: str, out_path: Path) -> None:
                    capture_output=True)
 
 
-def export_diagram(config, out_dir, max_depth: int = 1, loggers: bool = False) -> dict:
+def export_diagram(config, out_dir, max_depth: int = 2, loggers: bool = False) -> dict:
     """Builds the scenario's follow diagram and writes diagram.dot, .svg and .png.
 
     Args:
         config: the resolved ScenarioConfig.
         out_dir: the folder to write into.
-        max_depth: Graphviz depth of subsystems shown.
+        max_depth: Graphviz depth of subsystems shown (2: the follower diagram opened).
         loggers: include the signal loggers (many boxes; off for a readable picture).
 
     Returns:

@@ -1,4 +1,4 @@
-"""The follow diagram: leader -> sensor -> estimator -> MPC -> base, the base's pose fed back.
+"""The follow diagram: the simulated world (leader, sensor, base) around the follower diagram.
 
 No math here: the blocks come from `systems/`, each added by its own `add_*` helper, and
 every signal is logged at the control period: all of them through one Multiplexer into one
@@ -16,10 +16,9 @@ from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSi
 
 from diagrams import params
 from diagrams.scenario import ScenarioConfig
-from systems.estimator import add_estimator
+from diagrams.follower import add_follower
 from systems.leader import PORT_SLICES, add_leader
 from systems.lrf import add_sensor
-from systems.mpc import add_controller
 from systems.omnibase import add_omnibase
 
 # Signals logged by every follow diagram: log name -> (block handle, output port name).
@@ -76,8 +75,7 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
     leader_params = params.leader_params(config)
     leader = add_leader(builder, **leader_params)
     sensor = add_sensor(builder, **params.sensor_params(config))
-    estimator = add_estimator(builder, params.estimator_params(config))
-    controller = add_controller(builder, params.controller_params(config))
+    follower, inside = add_follower(builder, config)
     base = add_omnibase(builder, **params.base_params(config, leader_params["motion"]))
 
     connect = builder.Connect
@@ -86,14 +84,14 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
     if sensor.HasInputPort("robot_pose"):
         connect(base.GetOutputPort("robot_pose"), sensor.GetInputPort("robot_pose"))
     for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
-        connect(sensor.GetOutputPort(name), estimator.GetInputPort(name))
-    for name in ("predicted_target", "current_target"):
-        connect(estimator.GetOutputPort(name), controller.GetInputPort(name))
+        connect(sensor.GetOutputPort(name), follower.GetInputPort(name))
     for name in ("robot_pose", "robot_velocity"):
-        connect(base.GetOutputPort(name), controller.GetInputPort(name))
-    connect(controller.GetOutputPort("command"), base.GetInputPort("command"))
+        connect(base.GetOutputPort(name), follower.GetInputPort(name))
+    connect(follower.GetOutputPort("command"), base.GetInputPort("command"))
 
-    blocks = dict(leader=leader, sensor=sensor, estimator=estimator, controller=controller, base=base)
+    blocks = dict(leader=leader, sensor=sensor, estimator=inside.estimator, controller=inside.controller, base=base)
+    # what the logger reads: the follower's exported outputs, the world's blocks' own
+    sources = dict(blocks, estimator=follower, controller=follower)
     loggers = {}
     signals = dict(LOGGED_SIGNALS)
     if sensor.HasOutputPort("scan"):  # sensor.kind lrf_scan: the raw ranges too
@@ -109,7 +107,7 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
                 rows = PORT_SLICES[port]
                 log_slices[log_name] = slice(sample_start + rows.start, sample_start + rows.stop)
             else:
-                ports.append(blocks[block].GetOutputPort(port))
+                ports.append(sources[block].GetOutputPort(port))
                 log_slices[log_name] = slice(start, start + ports[-1].size())
                 start += ports[-1].size()
         mux = builder.AddSystem(Multiplexer([p.size() for p in ports]))
