@@ -104,6 +104,29 @@ class RobotConfig:
     # leader.kind recorded: the robot's initial pose in W (x m, y m, deg); empty: as far from
     # the recording's first target pose as initial_pose is from the synthetic leader's.
     recorded_initial_pose: List[float] = dataclasses.field(default_factory=list)
+    # The base's own safety (pbdr hil, pbdr follower): with no command for this long, it
+    # brakes to rest within the controller's bounds (systems/command_watchdog.py).
+    command_timeout_s: float = 0.05
+
+
+@dataclasses.dataclass
+class HilConfig:
+    """The hardware boundary over LCM: `pbdr hil` (world and follower in two processes) and
+    `pbdr follower` (the follower alone, for a real base). Channels: systems/lcm_signal.py."""
+
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"  # loopback multicast, this machine only
+    # Each channel is published this long after the event that produced its values.
+    publish_delay_s: float = 0.00005
+    # The follower's event offsets over LCM: right after a sample has crossed the link
+    # (loopback takes ~0.1 ms), instead of the simulated loop's estimator.offset_s and
+    # controller.offset_s.
+    estimator_offset_s: float = 0.0004
+    controller_offset_s: float = 0.0005
+    # Both processes start their clocks at the same wall time, this long after launch.
+    start_delay_s: float = 4.0
+    # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator
+    # steps, so each side ticks this often to see a message within this long of its arrival.
+    poll_period_s: float = 0.0002
 
 
 @dataclasses.dataclass
@@ -140,6 +163,7 @@ class ScenarioConfig:
     controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
     robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)
+    hil: HilConfig = dataclasses.field(default_factory=HilConfig)
 
     @property
     def leader_seed(self) -> int:

@@ -112,6 +112,23 @@ def _parser():
 
     verbs.add_parser("bench", help="benchmark tables (see pbdr bench --help)", add_help=False)
 
+    p = verbs.add_parser("hil", help="world and follower in two processes over LCM, in real time")
+    _add_scenario_args(p)
+    p.add_argument("--duration", type=float, default=None, help="seconds (sets sim.duration_s)")
+    p.add_argument("--kill-follower-at", type=_positive_seconds, default=None, metavar="S",
+                   help="kill the follower process at this simulated time (the base must brake to rest)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _add_out_args(p, "hil")
+
+    p = verbs.add_parser("follower", help="the follower alone over LCM, in real time (for a real base)")
+    _add_scenario_args(p)
+    p.add_argument("--lcm", default=None, metavar="URL", help="LCM URL (default: the scenario's hil.lcm_url)")
+    p.add_argument("--duration", type=_positive_seconds, default=None,
+                   help="seconds to run (default: until interrupted)")
+    p.add_argument("--start-at", type=float, default=None, metavar="WALL",
+                   help="wall time (seconds since the epoch) at which the follower's clock starts")
+    p.add_argument("--log", type=Path, default=None, metavar="FILE", help="write the follower's log (npz) here")
+
     p = verbs.add_parser("sweep", help="Monte Carlo sweep over seeds and settings")
     p.add_argument("--sweep", required=True, type=Path, help="sweep YAML file (see diagrams/sweeps/)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
@@ -224,6 +241,17 @@ def _run(args) -> int:
             )
         return 0
 
+    if args.verb == "follower":
+        import math
+
+        from analysis.hil_run import run_follower
+
+        config = _config(args)
+        run_follower(scenario=config, url=args.lcm or config.hil.lcm_url,
+                     duration_s=args.duration if args.duration is not None else math.inf,
+                     start_at=args.start_at, log_file=args.log)
+        return 0
+
     config = _config(args)
     out = args.out or _default_out(args.verb, config.name)
     check_out_dir(out, args.force)
@@ -252,6 +280,19 @@ def _run(args) -> int:
             )
             record_run(tmp, "predict", config, horizons_s=list(args.horizons))
         print(f"wrote {out}")
+    elif args.verb == "hil":
+        from analysis.hil_run import run_hil
+
+        with atomic_run_folder(out, args.force) as tmp:
+            metrics = run_hil(scenario=config, out_dir=tmp, kill_follower_at_s=args.kill_follower_at,
+                              figures=not args.no_figures)
+            record_run(tmp, "hil", config)
+        line = (f"wrote {out}: command latency p50 {metrics['command_latency_ms_p50']:.2f} ms, "
+                f"p99 {metrics['command_latency_ms_p99']:.2f} ms, missed periods {metrics['missed_periods']}")
+        if "pos_err_mean_m" in metrics:
+            line += (f", pos_err_mean {metrics['pos_err_mean_m'] * 100:.2f} cm, "
+                     f"bound_violations {metrics['bound_violations']}")
+        print(line)
     elif args.verb == "leader":
         from analysis.leader_report import write_leader_run
 

@@ -1,0 +1,174 @@
+"""`pbdr hil`: the world here, the follower in a second process, talking over LCM in real time.
+
+    from analysis.hil_run import run_hil
+    metrics = run_hil(scenario=load_scenario("sim-velocity"), out_dir=tmp)
+
+The world (leader, sensor, base and its watchdog; `diagrams.hil.build_world`) runs in this
+process; `pbdr follower` (the follower diagram of `pbdr simulate` between LCM channels) in a
+child process; both clocks start at the same wall time. Writes the usual run folder: the
+world's log joined with the follower's, metrics.json with the closed-loop keys plus
+`command_latency_ms_p50`, `command_latency_ms_p99` (from a sample's time stamp to the world
+receiving the command that answers it) and `missed_periods` (control periods after the
+control start in which no new command arrived), scenario.yaml, run.json, figures.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from analysis.metrics import compute_metrics
+from analysis.run_folder import provenance, write_json
+from diagrams.hil import build_world, command_arrivals, lcm_interface, run_realtime
+from diagrams.scenario import ScenarioConfig, dump_scenario
+from diagrams.simulate import simulator_config
+
+
+def latency_metrics(arrivals, control_start_s: float, period_s: float, duration_s: float) -> dict:
+    """The HIL timing keys of metrics.json from the world's record of command arrivals.
+
+    Args:
+        arrivals: (measurement_time_s, arrival_time_s) per command received.
+        control_start_s: commands before it are not scored.
+        period_s: the control period.
+        duration_s: the run's length.
+    """
+    a = np.array([(m, t) for m, t in arrivals if np.isfinite(m) and t >= control_start_s], dtype=float)
+    latency_ms = 1000.0 * (a[:, 1] - a[:, 0]) if a.size else np.zeros(0)
+    first = int(np.ceil(control_start_s / period_s - 1e-9))
+    last = int(np.floor(duration_s / period_s + 1e-9)) - 1
+    periods = np.arange(first, last)
+    got = np.zeros(len(periods), dtype=bool)
+    if a.size:
+        k = np.floor(a[:, 1] / period_s + 1e-9).astype(int) - first
+        got[k[(k >= 0) & (k < len(periods))]] = True
+    return {
+        "command_latency_ms_p50": float(np.percentile(latency_ms, 50)) if latency_ms.size else None,
+        "command_latency_ms_p99": float(np.percentile(latency_ms, 99)) if latency_ms.size else None,
+        "command_latency_ms_max": float(np.max(latency_ms)) if latency_ms.size else None,
+        "commands_received": int(len(a)),
+        "missed_periods": int(np.sum(~got)),
+        "scored_periods": int(len(periods)),
+    }
+
+
+def _join(world: dict, follower: dict, period_s: float) -> dict:
+    """The world's log with the follower's signals on the world's samples (both log at the
+    control period from the same start)."""
+    log = {k: v for k, v in world.items() if k not in ("wall_start", "steps")}
+    k_world = np.round(world["t"] / period_s).astype(int)
+    k_follower = np.round(follower["t"] / period_s).astype(int)
+    index = {k: i for i, k in enumerate(k_follower)}
+    rows = np.array([index.get(k, -1) for k in k_world])
+    for name, values in follower.items():
+        if name in ("t", "wall_start", "steps") or name == "command":
+            continue
+        joined = np.full((len(k_world), values.shape[1]), np.nan)
+        ok = rows >= 0
+        joined[ok] = values[rows[ok]]
+        log[name] = joined
+    log["follower_command"] = np.full((len(k_world), 3), np.nan)
+    ok = rows >= 0
+    log["follower_command"][ok] = follower["command"][rows[ok]]
+    return log
+
+
+def follower_command_line(scenario_file, url: str, start_at: float, duration_s: float, log_file) -> list:
+    """The child process of `run_hil`: `pbdr follower` with a common start time."""
+    return [sys.executable, "-m", "pbdr", "follower", "--scenario", str(scenario_file), "--lcm", url,
+            "--start-at", repr(start_at), "--duration", repr(duration_s), "--log", str(log_file)]
+
+
+def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = None, figures: bool = True,
+            quiet: bool = True) -> dict:
+    """Runs world and follower over LCM for sim.duration_s and writes the run folder.
+
+    Args:
+        scenario: the resolved scenario (`hil` section: the LCM URL, offsets, start delay).
+        out_dir: an existing, empty folder.
+        kill_follower_at_s: kill the follower process (SIGKILL) at this simulated time: the
+            world's watchdog must bring the base to rest.
+        figures: write the PNG figures (when the follower's log exists).
+        quiet: no progress lines.
+
+    Returns:
+        The metrics dict (closed-loop keys only when the follower ran to the end).
+    """
+    out_dir = Path(out_dir)
+    scenario_file = out_dir / "scenario.yaml"
+    scenario_file.write_text(dump_scenario(scenario))
+    duration = float(scenario.sim.duration_s)
+    start_at = time.time() + scenario.hil.start_delay_s
+    follower_log = out_dir / "follower_log.npz"
+    child = subprocess.Popen(follower_command_line(scenario_file, scenario.hil.lcm_url, start_at, duration,
+                                                   follower_log),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    world = build_world(scenario, lcm_interface(scenario.hil.lcm_url))
+    record, arrivals = command_arrivals(world)
+    killed = [False]
+
+    def monitor(context):
+        record(context)
+        if kill_follower_at_s is not None and not killed[0] and context.get_time() >= kill_follower_at_s:
+            child.send_signal(signal.SIGKILL)
+            killed[0] = True
+
+    def follower_failed():
+        return child.poll() is not None and child.returncode != 0 and not killed[0]
+
+    wall = time.perf_counter()
+    try:
+        log = run_realtime(world, duration, start_at=start_at, seed=scenario.sim.seed, monitor=monitor,
+                           should_stop=follower_failed, integrator=simulator_config(scenario))
+    finally:
+        if child.poll() is None and killed[0]:
+            child.kill()
+    wall = time.perf_counter() - wall - max(0.0, start_at - time.time())
+    try:
+        _, err = child.communicate(timeout=30.0)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        _, err = child.communicate()
+    if child.returncode != 0 and not killed[0]:
+        raise RuntimeError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
+    timing = latency_metrics(arrivals, scenario.sim.control_start_s, scenario.controller.dt,
+                             float(log["t"][-1]) if len(log["t"]) else 0.0)
+    metrics = dict(timing)
+    if follower_log.is_file():
+        with np.load(follower_log) as data:
+            follower = {k: data[k] for k in data.files}
+        follower_log.unlink()
+        log = _join(log, follower, scenario.controller.dt)
+        metrics = {**compute_metrics(log, scenario, duration), **timing}
+        metrics["realtime_factor"] = 1.0
+    else:
+        log = {k: v for k, v in log.items() if k not in ("wall_start", "steps")}
+        metrics.update(scenario=scenario.name, seed=int(scenario.sim.seed), duration_s=duration)
+    metrics["follower_killed_at_s"] = kill_follower_at_s if killed[0] else None
+    np.savez_compressed(out_dir / "log.npz", **log)
+    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / "run.json", {"verb": "hil", **provenance(), "scenario": scenario.name,
+                                      "seed": int(scenario.sim.seed), "lcm_url": scenario.hil.lcm_url})
+    if figures and "solver_status" in log:
+        from analysis.figures import write_run_figures
+
+        write_run_figures(log, scenario, out_dir)
+    return metrics
+
+
+def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start_at: float = None,
+                 log_file=None) -> None:
+    """`pbdr follower`: the follower alone over LCM in real time (for a real base, or the
+    child of `run_hil`); writes its log to `log_file` if given."""
+    from diagrams.hil import build_follower_side
+
+    side = build_follower_side(scenario, lcm_interface(url))
+    log = run_realtime(side, duration_s, start_at=start_at, seed=scenario.sim.seed)
+    if log_file is not None:
+        tmp = Path(str(log_file) + ".part.npz")
+        np.savez_compressed(tmp, **log)
+        os.replace(tmp, log_file)

@@ -1,0 +1,278 @@
+"""The hardware boundary over LCM: the follower in one process, its world in another.
+
+    world process                                         follower process
+    leader ─► sensor ─► encode ─► PBDR_MEASUREMENT ─────► decode ─┐
+    Omnibase ─────────► encode ─► PBDR_BASE_STATE ──────► decode ─┼─► follower diagram
+    Omnibase ◄─ CommandWatchdog ◄─ decode ◄─ PBDR_COMMAND ◄─ encode ◄┘  (diagrams.follower)
+
+Both sides are Drake diagrams with an `LcmInterfaceSystem` (`LcmSubscriberSystem` /
+`LcmPublisherSystem` per channel, `systems.lcm_signal.CHANNELS`), simulated in real time
+(`Simulator.set_target_realtime_rate(1.0)`), their clocks started at the same wall time
+(`run_realtime(..., start_at=)`), so a sample stamped t in the world is seen at t in the
+follower. The follower's diagram is the one `pbdr simulate` runs; over LCM its event offsets
+are `hil.estimator_offset_s` and `hil.controller_offset_s` (right after a sample has
+crossed the link). `pbdr follower` runs the follower side alone, for a real base whose
+drivers speak these channels.
+"""
+
+import dataclasses
+import math
+import time
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.primitives import (ConstantVectorSource, Demultiplexer, LogVectorOutput, MatrixGain, Multiplexer,
+                                        ZeroOrderHold)
+
+from diagrams import params
+from diagrams.follower import add_follower
+from diagrams.scenario import ScenarioConfig
+from drake import lcmt_drake_signal
+from systems.command_watchdog import CommandWatchdog, WatchdogParams
+from systems.lcm_decoder import SignalDecoder
+from systems.lcm_encoder import SignalEncoder
+from systems.leader import add_leader
+from systems.lrf import add_sensor
+from systems.mpc_qp import KinematicBounds
+from systems.omnibase import add_omnibase, command_kind_of_controller
+
+# What the world logs (name -> (block key, port)), at the control period.
+WORLD_SIGNALS = {
+    "leader_waist_pose": ("leader", "waist_pose"),
+    "leader_tracked_frame": ("leader", "tracked_frame"),
+    "leader_tracked_frame_velocity": ("leader", "tracked_frame_velocity"),
+    "leader_phase": ("leader", "phase"),
+    "leader_left_foot": ("leader", "left_foot"),
+    "leader_right_foot": ("leader", "right_foot"),
+    "measured_waist_pose": ("sensor", "measured_waist_pose"),
+    "measurement_status": ("sensor", "measurement_status"),
+    "command": ("watchdog", "command"),
+    "braking": ("watchdog", "braking"),
+    "received_command": ("command_decoder", "value"),
+    "robot_pose": ("base", "robot_pose"),
+    "robot_velocity": ("base", "robot_velocity"),
+}
+# What the follower logs.
+FOLLOWER_SIGNALS = ("command", "solver_status", "predicted_target", "current_target", "estimated_state",
+                    "estimated_phase")
+# Before the first command: zeros, never sent (the watchdog holds the base at rest).
+NO_COMMAND = [0.0, 0.0, 0.0, -math.inf, -math.inf]
+# Before the first sample: invalid.
+NO_MEASUREMENT = [0.0] * 7 + [0.0, -math.inf]
+
+
+def follower_over_lcm(config: ScenarioConfig) -> ScenarioConfig:
+    """The scenario with the follower's event offsets of the LCM boundary."""
+    controller = dataclasses.replace(config.controller, offset_s=config.hil.controller_offset_s)
+    estimator = dataclasses.replace(config.estimator, offset_s=config.hil.estimator_offset_s)
+    return dataclasses.replace(config, controller=controller, estimator=estimator)
+
+
+def _publisher(builder, channel, lcm, period_s, offset_s):
+    return builder.AddSystem(LcmPublisherSystem.Make(channel=channel, lcm_type=lcmt_drake_signal, lcm=lcm,
+                                                     publish_period=period_s, publish_offset=offset_s))
+
+
+def _subscriber(builder, channel, lcm):
+    return builder.AddSystem(LcmSubscriberSystem.Make(channel=channel, lcm_type=lcmt_drake_signal, lcm=lcm))
+
+
+def _poll(builder, period_s: float) -> None:
+    """A periodic event every period_s (a ZeroOrderHold of a constant: no Python per tick),
+    so that the simulator's steps, between which LcmInterfaceSystem takes in the arrived
+    messages, are at most that long."""
+    source = builder.AddSystem(ConstantVectorSource([0.0]))
+    hold = builder.AddSystem(ZeroOrderHold(period_s, 1))
+    hold.set_name("lcm_poll")
+    builder.Connect(source.get_output_port(0), hold.get_input_port(0))
+
+
+def _logger(builder, ports, period_s):
+    """One VectorLogSink of the concatenated ports; returns (logger, {name: rows})."""
+    mux = builder.AddSystem(Multiplexer([p.size() for p in ports.values()]))
+    rows, start = {}, 0
+    for i, (name, port) in enumerate(ports.items()):
+        builder.Connect(port, mux.get_input_port(i))
+        rows[name] = slice(start, start + port.size())
+        start += port.size()
+    return LogVectorOutput(mux.get_output_port(0), builder, period_s), rows
+
+
+@dataclasses.dataclass
+class LcmSide:
+    """One side of the boundary: its diagram, logger and blocks by name."""
+
+    diagram: object
+    logger: object
+    rows: Dict[str, slice]
+    blocks: Dict[str, object]
+
+
+def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
+    """The world side: leader, sensor, base, watchdog, and their channels."""
+    builder = DiagramBuilder()
+    lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
+    _poll(builder, config.hil.poll_period_s)
+    leader_params = params.leader_params(config)
+    leader = add_leader(builder, **leader_params)
+    sensor = add_sensor(builder, **params.sensor_params(config))
+    base = add_omnibase(builder, **params.base_params(config, leader_params["motion"]))
+    c, delay = config.controller, config.hil.publish_delay_s
+    for name in ("waist_pose", "left_foot", "right_foot"):
+        builder.Connect(leader.GetOutputPort(name), sensor.GetInputPort(name))
+    if sensor.HasInputPort("robot_pose"):
+        builder.Connect(base.GetOutputPort("robot_pose"), sensor.GetInputPort("robot_pose"))
+    # PBDR_MEASUREMENT: right after each sample
+    measurement = builder.AddSystem(Multiplexer([3, 4, 2]))
+    for i, name in enumerate(("measured_waist_pose", "measured_feet", "measurement_status")):
+        builder.Connect(sensor.GetOutputPort(name), measurement.get_input_port(i))
+    encoder = builder.AddSystem(SignalEncoder("PBDR_MEASUREMENT"))
+    builder.Connect(measurement.get_output_port(0), encoder.get_input_port(0))
+    publisher = _publisher(builder, "PBDR_MEASUREMENT", lcm_system, config.sensor.period_s,
+                           config.sensor.offset_s + delay)
+    builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
+    # PBDR_BASE_STATE: at the same moments, every control period
+    state = builder.AddSystem(Multiplexer([3, 3]))
+    builder.Connect(base.GetOutputPort("robot_pose"), state.get_input_port(0))
+    builder.Connect(base.GetOutputPort("robot_velocity"), state.get_input_port(1))
+    encoder = builder.AddSystem(SignalEncoder("PBDR_BASE_STATE"))
+    builder.Connect(state.get_output_port(0), encoder.get_input_port(0))
+    publisher = _publisher(builder, "PBDR_BASE_STATE", lcm_system, c.dt, config.sensor.offset_s + delay)
+    builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
+    # PBDR_COMMAND -> watchdog -> base
+    subscriber = _subscriber(builder, "PBDR_COMMAND", lcm_system)
+    decoder = builder.AddSystem(SignalDecoder("PBDR_COMMAND", NO_COMMAND))
+    builder.Connect(subscriber.get_output_port(0), decoder.get_input_port(0))
+    kind = command_kind_of_controller(c.kind)
+    watchdog = builder.AddSystem(CommandWatchdog(WatchdogParams(
+        command_kind=kind, period_s=c.dt, offset_s=config.hil.controller_offset_s + 0.5 * c.dt,
+        bounds=KinematicBounds.from_config(c), timeout_s=config.robot.command_timeout_s)))
+    builder.Connect(decoder.get_output_port(0), watchdog.GetInputPort("command_message"))
+    builder.Connect(base.GetOutputPort("robot_velocity"), watchdog.GetInputPort("robot_velocity"))
+    builder.Connect(watchdog.GetOutputPort("command"), base.GetInputPort("command"))
+    blocks = dict(leader=leader, sensor=sensor, base=base, watchdog=watchdog, command_decoder=decoder)
+    logger, rows = _logger(builder, {name: blocks[b].GetOutputPort(p) for name, (b, p) in WORLD_SIGNALS.items()},
+                           c.dt)
+    diagram = builder.Build()
+    diagram.set_name("World")
+    return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
+
+
+def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
+    """The follower side: the follower diagram between its channels."""
+    config = follower_over_lcm(config)
+    builder = DiagramBuilder()
+    lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
+    _poll(builder, config.hil.poll_period_s)
+    follower, inside = add_follower(builder, config)
+    subscriber = _subscriber(builder, "PBDR_MEASUREMENT", lcm_system)
+    decoder = builder.AddSystem(SignalDecoder("PBDR_MEASUREMENT", NO_MEASUREMENT))
+    builder.Connect(subscriber.get_output_port(0), decoder.get_input_port(0))
+    split = builder.AddSystem(Demultiplexer([3, 4, 2]))
+    builder.Connect(decoder.get_output_port(0), split.get_input_port(0))
+    for i, name in enumerate(("measured_waist_pose", "measured_feet", "measurement_status")):
+        builder.Connect(split.get_output_port(i), follower.GetInputPort(name))
+    subscriber = _subscriber(builder, "PBDR_BASE_STATE", lcm_system)
+    state = builder.AddSystem(SignalDecoder("PBDR_BASE_STATE", [0.0] * 6))
+    builder.Connect(subscriber.get_output_port(0), state.get_input_port(0))
+    split_state = builder.AddSystem(Demultiplexer([3, 3]))
+    builder.Connect(state.get_output_port(0), split_state.get_input_port(0))
+    builder.Connect(split_state.get_output_port(0), follower.GetInputPort("robot_pose"))
+    builder.Connect(split_state.get_output_port(1), follower.GetInputPort("robot_velocity"))
+    # PBDR_COMMAND: the command, the sample time it answers and the time it is sent
+    outgoing = builder.AddSystem(Multiplexer([3, 1]))
+    builder.Connect(follower.GetOutputPort("command"), outgoing.get_input_port(0))
+    sample_time = builder.AddSystem(MatrixGain(np.array([[0.0, 1.0]])))  # measurement_status[1]
+    builder.Connect(split.get_output_port(2), sample_time.get_input_port(0))
+    builder.Connect(sample_time.get_output_port(0), outgoing.get_input_port(1))
+    encoder = builder.AddSystem(SignalEncoder("PBDR_COMMAND", time_coordinate="sent_time_s"))
+    builder.Connect(outgoing.get_output_port(0), encoder.get_input_port(0))
+    c = config.controller
+    publisher = _publisher(builder, "PBDR_COMMAND", lcm_system, c.dt, c.offset_s + config.hil.publish_delay_s)
+    builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
+    logger, rows = _logger(builder, {name: follower.GetOutputPort(name) for name in FOLLOWER_SIGNALS}, c.dt)
+    diagram = builder.Build()
+    diagram.set_name("FollowerOverLcm")
+    return LcmSide(diagram=diagram, logger=logger, rows=rows,
+                   blocks=dict(follower=follower, estimator=inside.estimator, controller=inside.controller))
+
+
+def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] = None, seed: int = 0,
+                 monitor: Optional[Callable] = None, should_stop: Optional[Callable[[], bool]] = None,
+                 integrator=None) -> dict:
+    """Simulates one side in real time and returns its log.
+
+    Args:
+        side: `build_world(...)` or `build_follower_side(...)`.
+        duration_s: simulated (= wall) seconds.
+        start_at: wall time (time.time()) at which simulated time 0 is; None: now.
+        seed: `SetRandomContext` seed.
+        monitor: called with the root context after every simulator step.
+        should_stop: polled after every step; True ends the run early.
+        integrator: a SimulatorConfig for the continuous state (the world's base:
+            `diagrams.simulate.simulator_config(scenario)`), None: Drake's default.
+
+    Returns:
+        dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
+    """
+    from pydrake.common import RandomGenerator
+
+    simulator = Simulator(side.diagram)
+    context = simulator.get_mutable_context()
+    side.diagram.SetRandomContext(context, RandomGenerator(seed))
+    if integrator is not None:
+        ApplySimulatorConfig(integrator, simulator)
+    simulator.set_target_realtime_rate(1.0)
+    stopped = [False]
+
+    def on_step(root_context):
+        if monitor is not None:
+            monitor(root_context)
+        if should_stop is not None and should_stop():
+            stopped[0] = True
+            return EventStatus.ReachedTermination(None, "stopped")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(on_step)
+    if start_at is not None:
+        time.sleep(max(0.0, start_at - time.time()))
+    simulator.Initialize()  # the real-time pacing counts from here: simulated 0 = wall start_at
+    wall_start = time.time()
+    simulator.AdvanceTo(duration_s)
+    data = side.logger.FindLog(simulator.get_context())
+    values = np.array(data.data()).T
+    log = {name: values[:, rows] for name, rows in side.rows.items()}
+    log["t"] = np.array(data.sample_times())
+    log["wall_start"] = np.array([wall_start])
+    log["steps"] = np.array([simulator.get_num_steps_taken()])
+    return log
+
+
+def lcm_interface(url: str) -> DrakeLcm:
+    """The DrakeLcm of `url` (e.g. udpm://239.255.76.67:7667?ttl=0, loopback only)."""
+    return DrakeLcm(url)
+
+
+def command_arrivals(side: LcmSide) -> tuple:
+    """A simulator monitor for the world that records, per command received, the sample
+    time it answers and the world time it was first seen.
+
+    Returns:
+        (monitor, arrivals): arrivals is a list of (measurement_time_s, arrival_time_s).
+    """
+    decoder = side.blocks["command_decoder"]
+    arrivals: List[tuple] = []
+    last = [None]
+
+    def monitor(root_context):
+        value = decoder.get_output_port(0).Eval(decoder.GetMyContextFromRoot(root_context))
+        sent = float(value[4])
+        if math.isfinite(sent) and sent != last[0]:
+            last[0] = sent
+            arrivals.append((float(value[3]), root_context.get_time()))
+
+    return monitor, arrivals
