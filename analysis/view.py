@@ -61,6 +61,9 @@ COLORS = {
     "tracked": (0.85, 0.10, 0.75, 1.0),
     "tracked_path": (0.85, 0.10, 0.75, 1.0),
     "horizon": (0.00, 0.75, 0.90, 1.0),
+    "follower": (0.55, 0.20, 0.75, 0.55),  # the recorded human follower (--follower)
+    "follower_feet": (0.55, 0.20, 0.75, 1.0),
+    "follower_path": (0.55, 0.20, 0.75, 1.0),
 }
 
 
@@ -249,8 +252,31 @@ def frame_camera(log: Dict[str, np.ndarray], aspect: float = 4.0 / 3.0) -> tuple
     return position, target
 
 
+def follower_track(trajectory, t) -> Dict[str, np.ndarray]:
+    """A recorded human follower on the run's times t (from the recording's start):
+    "pelvis" (K, 3) x, y, heading and "left_foot", "right_foot" (K, 2), linear interpolation
+    (held at the ends)."""
+    t0 = float(trajectory.t[0])
+
+    def at(a):
+        a = np.asarray(a, dtype=float)
+        return np.column_stack([np.interp(t, trajectory.t - t0, a[:, j]) for j in range(a.shape[1])])
+
+    return {"pelvis": at(trajectory.waist_pose), "left_foot": at(trajectory.lfoot[:, :2]),
+            "right_foot": at(trajectory.rfoot[:, :2])}
+
+
+def follower_distance(log: Dict[str, np.ndarray], trajectory) -> dict:
+    """How far the robot (its controlled frame) is from a recorded human follower's pelvis,
+    over the run: mean, median, 90th percentile and max [m]."""
+    track = follower_track(trajectory, log["t"] - log["t"][0])
+    d = np.hypot(*(log["robot_pose"][:, :2] - track["pelvis"][:, :2]).T)
+    return {"mean_m": float(np.mean(d)), "median_m": float(np.median(d)), "p90_m": float(np.percentile(d, 90)),
+            "max_m": float(np.max(d))}
+
+
 def build_scene(meshcat, log: Dict[str, np.ndarray], waist_height_m: float = DEFAULT_WAIST_HEIGHT_M,
-                fps: float = 50.0) -> dict:
+                fps: float = 50.0, follower=None) -> dict:
     """Sets the objects and the animation of a logged run in `meshcat`.
 
     Args:
@@ -258,6 +284,8 @@ def build_scene(meshcat, log: Dict[str, np.ndarray], waist_height_m: float = DEF
         log: as load_run returns.
         waist_height_m: where the waist ellipse is drawn (the leader's CoM height).
         fps: animation frames per second (the log is subsampled to it; at most its rate).
+        follower: a recorded human follower (a RecordedTrajectory on the run's clock: the
+            recording's start is the run's start), drawn in purple beside the robot.
 
     Returns:
         {"n_frames", "n_footprints", "fps"}.
@@ -373,6 +401,21 @@ def build_scene(meshcat, log: Dict[str, np.ndarray], waist_height_m: float = DEF
             xyz = [horizon[k, j, :2] if active[k] else horizon[first, j, :2] for k in samples]
             keyframes(p, [_pose(x, y, 0.0, z=0.06) for x, y in xyz])
 
+    if follower is not None:
+        # The human follower of the same take: pelvis ellipse with heading bar, feet, path.
+        track = follower_track(follower, t)
+        meshcat.SetObject(f"{root}/follower/pelvis/body", Ellipsoid(*WAIST_SEMI_AXES), _rgba("follower"))
+        meshcat.SetObject(f"{root}/follower/pelvis/heading", Box(0.14, 0.03, 0.03), _rgba("follower_feet"))
+        meshcat.SetTransform(f"{root}/follower/pelvis/heading", _pose(WAIST_SEMI_AXES[0] + 0.05, 0, 0))
+        keyframes(f"{root}/follower/pelvis", [_pose(*track["pelvis"][k], z=waist_z) for k in samples])
+        for side in ("left_foot", "right_foot"):
+            meshcat.SetObject(f"{root}/follower/{side}", Box(*FOOT_SIZE), _rgba("follower_feet"))
+            xy = track[side]
+            keyframes(f"{root}/follower/{side}",
+                      [_pose(xy[k, 0], xy[k, 1], track["pelvis"][k, 2], z=FOOT_SIZE[2] / 2) for k in samples])
+        meshcat.SetLine(f"{root}/paths/follower", np.vstack([track["pelvis"][:, :2].T, np.full(len(t), 0.004)]),
+                        2.0, _rgba("follower_path"))
+
     meshcat.SetAnimation(anim)
     camera = Meshcat.PerspectiveCamera(fov=CAMERA_FOV_DEG, aspect=4.0 / 3.0, near=0.05, far=200.0)
     meshcat.SetCamera(camera)
@@ -406,7 +449,7 @@ def write_html(meshcat, html_path) -> int:
 
 
 def view_run(run_dir, html_path=None, port: Optional[int] = None, *, wait: bool = True, fps: float = 50.0,
-             meshcat=None, quiet: bool = False) -> ViewResult:
+             meshcat=None, quiet: bool = False, follower_csv=None) -> ViewResult:
     """Replays a run folder in Meshcat.
 
     Args:
@@ -417,6 +460,8 @@ def view_run(run_dir, html_path=None, port: Optional[int] = None, *, wait: bool 
         fps: animation frame rate.
         meshcat: reuse this Meshcat instead of starting one.
         quiet: live mode: do not print the URL.
+        follower_csv: a recorded human follower (trajectory CSV) of the same take as the run's
+            recorded leader, shown beside the robot.
 
     Returns:
         A ViewResult.
@@ -425,6 +470,11 @@ def view_run(run_dir, html_path=None, port: Optional[int] = None, *, wait: bool 
         ViewError: bad run folder, unwritable html_path, port not available.
     """
     log, settings = load_run(run_dir)
+    follower = None
+    if follower_csv is not None:
+        from diagrams.trajectory_csv import read_trajectory_csv
+
+        follower = read_trajectory_csv(follower_csv)
     if html_path is not None:
         _check_html_path(Path(html_path))
     if meshcat is None:
@@ -438,7 +488,7 @@ def view_run(run_dir, html_path=None, port: Optional[int] = None, *, wait: bool 
         except RuntimeError as e:
             where = f" on port {port}" if port is not None else ""
             raise ViewError(f"cannot start Meshcat{where}: {' '.join(str(e).split())}") from None
-    stats = build_scene(meshcat, log, settings["waist_height_m"], fps=fps)
+    stats = build_scene(meshcat, log, settings["waist_height_m"], fps=fps, follower=follower)
     url = meshcat.web_url()
     if html_path is not None:
         size = write_html(meshcat, html_path)

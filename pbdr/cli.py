@@ -109,6 +109,8 @@ def _parser():
     p.add_argument("run_dir", type=Path, help="a run folder of pbdr simulate")
     p.add_argument("--html", type=Path, default=None, metavar="FILE", help="write a standalone page instead of serving")
     p.add_argument("--port", type=int, default=None, help="Meshcat port (default: first free from 7000)")
+    p.add_argument("--follower", type=Path, default=None, metavar="CSV",
+                   help="show a recorded human follower (trajectory CSV of the same take) beside the robot")
 
     verbs.add_parser("bench", help="benchmark tables (see pbdr bench --help)", add_help=False)
 
@@ -214,7 +216,7 @@ def _run(args) -> int:
     if args.verb == "view":
         from analysis.view import view_run
 
-        result = view_run(args.run_dir, html_path=args.html, port=args.port)
+        result = view_run(args.run_dir, html_path=args.html, port=args.port, follower_csv=args.follower)
         if args.html is not None:
             print(f"wrote {args.html} ({result.html_bytes / 1e6:.1f} MB)")
         return 0
