@@ -218,3 +218,18 @@ def test_missing_folder_and_bad_html_path_raise_view_error(tmp_path):
     _write_log(tmp_path)
     with pytest.raises(ViewError, match="does not exist"):
         view_run(tmp_path, html_path=tmp_path / "no" / "x.html")
+
+
+def test_follower_distance_is_the_robot_to_pelvis_distance_on_the_run_clock():
+    from analysis.view import follower_distance
+    from diagrams.trajectory_csv import RecordedTrajectory
+
+    t = np.arange(0.0, 2.0, 0.01)
+    # a follower recorded from t = 5 s, walking along x; the robot 0.5 m to her left
+    rec_t = 5.0 + np.arange(0.0, 2.5, 0.02)
+    pelvis = np.column_stack([0.3 * (rec_t - 5.0), np.zeros_like(rec_t), np.full_like(rec_t, 0.9)])
+    feet = np.column_stack([pelvis[:, 0], pelvis[:, 1], np.zeros_like(rec_t)])
+    traj = RecordedTrajectory(t=rec_t, pelvis=pelvis, pelvis_yaw=np.zeros_like(rec_t), lfoot=feet, rfoot=feet)
+    log = {"t": t, "robot_pose": np.column_stack([0.3 * t, np.full_like(t, 0.5), np.zeros_like(t)])}
+    d = follower_distance(log, traj)
+    assert d["mean_m"] == pytest.approx(0.5) and d["max_m"] == pytest.approx(0.5)
