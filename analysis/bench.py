@@ -5,7 +5,7 @@
     (about 10 min on 2 cores with the defaults; --quick about 1 min)
 
 One table, every row measured in the same run, on the same recorded input sequence per
-(formulation, N): the inputs `FollowerMpc` saw in a closed loop of the scenario (predicted
+(controller kind, N): the inputs `FollowerMpc` saw in a closed loop of the scenario (predicted
 targets of the moving leader from the estimator, robot pose and velocity, the last two
 commands), replayed open loop to each method:
 
@@ -24,8 +24,8 @@ commands), replayed open loop to each method:
   - Clarabel: `FollowerMpc` with solver `clarabel` (interior point, the paper's kind of
     solver), for reference.
 
-All OSQP rows use the same settings (`systems.mpc.OSQP_SETTINGS`) on the same scaled
-program. Each row's "max |du0|" is its largest first-command difference from a tight
+All OSQP rows use the same settings (`systems.qp_backends.OSQP_SETTINGS`) on the same scaled
+program (`systems.mpc.hessian_scale`). Each row's "max |du0|" is its largest first-command difference from a tight
 Clarabel solution of the same step (per axis, in command units), "viol" its largest bound
 violation of the full solution.
 
@@ -38,6 +38,7 @@ adaptive rho, polishing, warm start).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import sys
@@ -46,7 +47,7 @@ import time
 import numpy as np
 
 DEFAULT_NS = (4, 10, 20, 40)
-FORMULATIONS = ("velocity", "acceleration")
+KINDS = ("velocity", "acceleration")
 
 
 # ---------------------------------------------------------------------------------------
@@ -104,6 +105,13 @@ def scenario_for(kind: str, N: int, solver: str = "osqp_persistent", duration_s:
                                 f"sim.seed={seed}"])
 
 
+def mpc_params(config, **changes):
+    """The controller params of a scenario (`diagrams.params.controller_params`), changed."""
+    from diagrams.params import controller_params
+
+    return dataclasses.replace(controller_params(config), **changes)
+
+
 def record_inputs(config):
     """The closed loop of `config`; returns the list of the inputs `FollowerMpc` saw at each
     active update: (target (3N), pose, velocity, u_{k-1}, u_{k-2})."""
@@ -128,41 +136,26 @@ def record_inputs(config):
 
 def _reference_clarabel(config):
     """A tight Clarabel solution of each step (for the accuracy columns)."""
-    from pydrake.solvers import ClarabelSolver, SolverOptions
-
     from systems.mpc import FollowerMpc
+    from systems.qp_backends import DrakeBackend
 
-    mpc = FollowerMpc(_with_solver(config, "clarabel"))
-    solver = ClarabelSolver()
-    options = SolverOptions()
-    for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
-        options.SetOption(solver.id(), name, 1e-10)
+    mpc = FollowerMpc(mpc_params(config, solver="clarabel"))
+    clarabel = DrakeBackend.clarabel(mpc.program, tolerance=1e-10)
 
     def ref(inputs):
         """The solution, or None where Clarabel fails: in these closed loops, a few steps'
         feasible sets are empty up to rounding (Clarabel: AlmostPrimalInfeasible)."""
-        target, pose, velocity, u1, u2 = inputs
-        mpc._load(target, pose, velocity, u1, u2)
-        mpc._sync_program()
-        result = solver.Solve(mpc._prog, None, options)
-        return result.GetSolution(mpc._u) if result.is_success() else None
+        result = clarabel.solve(*mpc.qp_vectors(*inputs))
+        return result.x if result.solved else None
 
     return ref, mpc
-
-
-def _with_solver(config, solver):
-    import copy
-
-    c = copy.deepcopy(config)
-    c.controller.solver = solver
-    return c
 
 
 def method_leaf_update(config, solver):
     """`FollowerMpc`'s own periodic update through a Drake context (the simulator's path)."""
     from systems.mpc import FollowerMpc
 
-    mpc = FollowerMpc(_with_solver(config, solver))
+    mpc = FollowerMpc(mpc_params(config, solver=solver))
     context = mpc.CreateDefaultContext()
     ports = [mpc.GetInputPort(n) for n in ("predicted_target", "current_target", "robot_pose", "robot_velocity")]
     t0 = config.sim.control_start_s + 1.0
@@ -194,16 +187,16 @@ def method_rebuild(config):
     """(a) A new MathematicalProgram every step, Drake's OsqpSolver."""
     from pydrake.solvers import MathematicalProgram, OsqpSolver
 
-    from systems.mpc import COST_SCALE, osqp_options
-    from systems.mpc_qp import KinematicBounds, MpcQp, formulation_of_kind, unwrap_headings
+    from systems.mpc import build_qp, hessian_scale
+    from systems.mpc_qp import unwrap_headings
+    from systems.qp_backends import osqp_options
 
-    c = config.controller
-    qp = MpcQp(formulation_of_kind(c.kind), c.N, c.dt, KinematicBounds.from_config(c),
-               weight_scale=c.weight_scale, accel_cost=c.accel_cost, weight_decay=c.weight_decay)
-    scale = COST_SCALE / np.max(np.diag(qp.hessian))
+    params = mpc_params(config)
+    qp = build_qp(params)
+    scale = hessian_scale(qp, params.cost_scale)
     solver = OsqpSolver()
     options = osqp_options(solver.id())
-    n = 3 * c.N
+    n = 3 * params.N
 
     def run(inputs):
         target, pose, velocity, u1, u2 = inputs
@@ -227,14 +220,14 @@ def method_cvxpy(config):
     import cvxpy as cp
     import scipy.sparse as sp
 
-    from systems.mpc import COST_SCALE, OSQP_SETTINGS
-    from systems.mpc_qp import KinematicBounds, MpcQp, formulation_of_kind, unwrap_headings
+    from systems.mpc import build_qp, hessian_scale
+    from systems.mpc_qp import unwrap_headings
+    from systems.qp_backends import OSQP_SETTINGS
 
-    c = config.controller
-    qp = MpcQp(formulation_of_kind(c.kind), c.N, c.dt, KinematicBounds.from_config(c),
-               weight_scale=c.weight_scale, accel_cost=c.accel_cost, weight_decay=c.weight_decay)
-    scale = COST_SCALE / np.max(np.diag(qp.hessian))
-    n, m = 3 * c.N, qp.A.shape[0]
+    params = mpc_params(config)
+    qp = build_qp(params)
+    scale = hessian_scale(qp, params.cost_scale)
+    n, m = 3 * params.N, qp.A.shape[0]
     x = cp.Variable(n)
     q = cp.Parameter(n)
     lo_p, up_p = cp.Parameter(m), cp.Parameter(m)
@@ -268,24 +261,25 @@ def method_raw_osqp(config, settings=None, shifted=False):
     import osqp
     import scipy.sparse as sp
 
-    from systems.mpc import COST_SCALE, OSQP_SETTINGS
-    from systems.mpc_qp import AffineUpdate, KinematicBounds, MpcQp, formulation_of_kind
+    from systems.lipm import wrap_angle
+    from systems.mpc import build_qp, hessian_scale
+    from systems.mpc_qp import AffineUpdate
+    from systems.qp_backends import OSQP_SETTINGS
 
-    c = config.controller
-    qp = MpcQp(formulation_of_kind(c.kind), c.N, c.dt, KinematicBounds.from_config(c),
-               weight_scale=c.weight_scale, accel_cost=c.accel_cost, weight_decay=c.weight_decay)
-    scale = COST_SCALE / np.max(np.diag(qp.hessian))
+    params = mpc_params(config)
+    qp = build_qp(params)
+    scale = hessian_scale(qp, params.cost_scale)
     maps = AffineUpdate.of(qp)
     Ht, Hs, B = scale * maps.H_target, scale * maps.H_state, maps.B_state
     lo0, up0 = maps.lower0, maps.upper0
     solver = osqp.OSQP()
-    solver.setup(P=sp.triu(sp.csc_matrix(scale * qp.hessian), format="csc"), q=np.zeros(3 * c.N),
+    solver.setup(P=sp.triu(sp.csc_matrix(scale * qp.hessian), format="csc"), q=np.zeros(3 * params.N),
                  A=sp.csc_matrix(qp.A), l=lo0, u=up0, **(settings or OSQP_SETTINGS))
 
     def run(inputs):
         target, pose, velocity, u1, u2 = inputs
         t = target.copy()
-        t[2::3] = pose[2] + np.cumsum(np.pi - np.mod(np.pi - np.diff(t[2::3], prepend=pose[2]), 2 * np.pi))
+        t[2::3] = pose[2] + np.cumsum(wrap_angle(np.diff(t[2::3], prepend=pose[2])))
         s = np.concatenate([pose, velocity, u1, u2])
         b = B @ s
         solver.update(q=Ht @ t + Hs @ s, l=lo0 + b, u=up0 + b)
@@ -330,14 +324,14 @@ def time_method(prepare, run, result, sequence, refs=None, qp=None, warmup=20):
             "iter_p99": float(np.percentile(iters, 99)) if iters else None}
 
 
-def step_table(Ns=DEFAULT_NS, formulations=FORMULATIONS, steps=800, with_cvxpy=True, out=print):
+def step_table(Ns=DEFAULT_NS, kinds=KINDS, steps=800, with_cvxpy=True, out=print):
     """The per-step table; returns its rows (dicts)."""
     rows = []
-    header = (f"{'formulation':<13}{'N':>3}  {'method':<34}{'p50 ms':>8}{'p99 ms':>8}"
+    header = (f"{'kind':<13}{'N':>3}  {'method':<34}{'p50 ms':>8}{'p99 ms':>8}"
               f"{'iter p50':>9}{'iter p99':>9}{'max|du0|':>10}{'viol':>9}")
     out(header)
     out("-" * len(header))
-    for kind in formulations:
+    for kind in kinds:
         for N in Ns:
             control_start = 1.0
             n_steps = steps if N <= 10 else max(100, steps // 2)  # the slow rows: fewer steps
@@ -360,7 +354,7 @@ def step_table(Ns=DEFAULT_NS, formulations=FORMULATIONS, steps=800, with_cvxpy=T
             ]
             for name, (prepare, run, result) in methods:
                 r = time_method(prepare, run, result, sequence, refs, qp)
-                r.update(formulation=kind, N=N, method=name, steps=len(sequence))
+                r.update(kind=kind, N=N, method=name, steps=len(sequence))
                 rows.append(r)
                 it50 = "-" if r["iter_p50"] is None else f"{r['iter_p50']:.0f}"
                 it99 = "-" if r["iter_p99"] is None else f"{r['iter_p99']:.0f}"
@@ -400,8 +394,9 @@ def closed_loop_table(durations=(30.0, 60.0, 120.0), Ns=DEFAULT_NS, solvers=("os
 
 # Variants of the persistent path: "settings" override OSQP_SETTINGS, "first_eps" the
 # tolerance ladder (None: one stage; one eps: two stages; a sequence: the ladder), "warm" the
-# warm start, "free_check" the unconstrained check before OSQP (FollowerMpc._solve, with its
-# Clarabel retry), "cost_scale" the program's COST_SCALE (default: the module's).
+# warm start, "free_check" the controller's chain (`qp_backends.backend_for`: the
+# unconstrained check before OSQP, Clarabel where OSQP fails) instead of the workspace alone,
+# "cost_scale" the program's `ControllerParams.cost_scale` (default: the scenario's).
 _CHOSEN = {"first_eps": (1e-3, 1e-4, 1e-5), "free_check": True}
 SETTINGS_VARIANTS = {
     "one stage eps 1e-6, OSQP's warm start": {"warm": "previous"},
@@ -413,7 +408,7 @@ SETTINGS_VARIANTS = {
     "one stage eps 1e-6, polishing off": {"settings": {"polishing": 0}},
     "one stage eps 1e-4 (polish)": {"settings": {"eps_abs": 1e-4, "eps_rel": 1e-4}},
     "one stage eps 1e-3 (polish)": {"settings": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
-    "two stage 1e-3 -> 1e-6 (session 1)": {"first_eps": 1e-3, "free_check": True},
+    "two stage 1e-3 -> 1e-6": {"first_eps": 1e-3, "free_check": True},
     "ladder 1e-3,1e-4,1e-5 -> 1e-6 (chosen)": dict(_CHOSEN),
     "ladder, half decades": dict(_CHOSEN, first_eps=(1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6)),
     "  chosen, cost scale 100": dict(_CHOSEN, cost_scale=100.0),
@@ -429,27 +424,14 @@ SETTINGS_VARIANTS = {
 }
 
 
-def _with_cost_scale(config, cost_scale=None):
-    """A FollowerMpc of `config` built with another COST_SCALE (None: the module's)."""
-    import systems.mpc as mpc_module
-
-    if cost_scale is None:
-        return mpc_module.FollowerMpc(config)
-    saved = mpc_module.COST_SCALE
-    mpc_module.COST_SCALE = float(cost_scale)
-    try:
-        return mpc_module.FollowerMpc(config)
-    finally:
-        mpc_module.COST_SCALE = saved
-
-
-def settings_table(kinds=FORMULATIONS, N=10, steps=800, variants=None, out=print):
+def settings_table(kinds=KINDS, N=10, steps=800, variants=None, out=print):
     """Iterations, accuracy against Clarabel and time of OSQP settings variants, persistent
-    workspace (FollowerMpc's `_PersistentOsqp`, shifted warm start unless said otherwise)."""
-    from systems.mpc import OSQP_SETTINGS, _PersistentOsqp
+    workspace (`qp_backends.PersistentOsqpBackend`, shifted warm start unless said otherwise)."""
+    from systems.mpc import FollowerMpc
+    from systems.qp_backends import OSQP_SETTINGS, PersistentOsqpBackend, backend_for
 
     variants = variants or SETTINGS_VARIANTS
-    header = (f"{'formulation':<13}{'variant':<40}{'p50 ms':>8}{'p99 ms':>8}{'it p50':>7}{'it p99':>7}"
+    header = (f"{'kind':<13}{'variant':<40}{'p50 ms':>8}{'p99 ms':>8}{'it p50':>7}{'it p99':>7}"
               f"{'it max':>7}{'fail':>5}{'max|du0|':>10}{'p99|du0|':>10}{'viol':>9}")
     out(header)
     out("-" * len(header))
@@ -463,26 +445,28 @@ def settings_table(kinds=FORMULATIONS, N=10, steps=800, variants=None, out=print
         for name, spec in variants.items():
             settings = dict(OSQP_SETTINGS)
             settings.update(spec.get("settings", {}))
-            mpc = _with_cost_scale(config, spec.get("cost_scale"))
-            mpc._persistent = _PersistentOsqp.from_program(mpc._prog, mpc._u, mpc._N, settings,
-                                                           spec.get("first_eps"))
-            mpc._persistent.shift = spec.get("warm", "shifted")
+            params = mpc_params(config)
+            if "cost_scale" in spec:
+                params = dataclasses.replace(params, cost_scale=float(spec["cost_scale"]))
+            mpc = FollowerMpc(params)
+            warm = spec.get("warm", "shifted")
+            if spec.get("free_check", False):
+                backend = backend_for("osqp_persistent", mpc.program, N, settings, spec.get("first_eps"), warm)
+            else:
+                backend = PersistentOsqpBackend.from_program(mpc.program, N, settings, spec.get("first_eps"), warm)
             times, its, du, viol, fails = [], [], [], [], 0
             for inputs, r in zip(sequence, refs):
                 target, pose, velocity, u1, u2 = inputs
                 t = time.perf_counter()
-                mpc._load(target, pose, velocity, u1, u2)
-                if spec.get("free_check", False):
-                    ubar, ok, it = mpc._solve(mpc._h, mpc._lo, mpc._up)
-                else:
-                    ubar, ok, it = mpc._persistent.solve(mpc._h, mpc._lo, mpc._up)
+                result = backend.solve(*mpc.qp_vectors(target, pose, velocity, u1, u2))
+                ubar, ok, it = result.x, result.solved, result.iterations
                 times.append(time.perf_counter() - t)
                 its.append(it)
                 fails += not ok
                 du.append(0.0 if r is None else np.max(np.abs(ubar[:3] - r[:3])))
                 viol.append(qp.violation(ubar, velocity, u1, u2))
             t_ms = 1e3 * np.array(times[20:])
-            row = dict(formulation=kind, variant=name, p50=np.median(t_ms), p99=np.percentile(t_ms, 99),
+            row = dict(kind=kind, variant=name, p50=np.median(t_ms), p99=np.percentile(t_ms, 99),
                        it50=np.median(its), it99=np.percentile(its, 99), itmax=np.max(its), fails=fails,
                        du=np.max(du), du99=np.percentile(du, 99), viol=np.max(viol))
             rows.append(row)
@@ -497,8 +481,8 @@ def settings_table(kinds=FORMULATIONS, N=10, steps=800, variants=None, out=print
 
 # (module, class, method) of the Python callbacks the simulator runs each period.
 LOOP_CALLBACKS = (
-    ("systems.mpc", "FollowerMpc", "_update"),
-    ("systems.mpc", "_PersistentOsqp", "solve"),
+    ("systems.mpc", "FollowerMpc", "compute"),
+    ("systems.qp_backends", "PersistentOsqpBackend", "solve"),
     ("systems.estimator", "DancerEstimator", "_update"),
     ("systems.lrf", "LrfSensor", "_sample_discrete"),
     ("systems.omnibase", "Omnibase", "DoCalcTimeDerivatives"),
@@ -514,7 +498,8 @@ def loop_block_table(duration_s: float = 60.0, scenario: str = "sim-velocity", r
 
     Each callback is timed with `time.perf_counter` around it (a wrapper installed on the
     class for the run, ~0.3 us each); "whole period" is the run's wall time over its periods,
-    the best of `repeats` runs. _PersistentOsqp.solve is part of FollowerMpc._update.
+    the best of `repeats` runs. PersistentOsqpBackend.solve is part of FollowerMpc.compute (the
+    MPC's share of its periodic update: the port reads, the QP's vectors, the solve).
     """
     import functools
     import importlib
@@ -561,9 +546,9 @@ def loop_block_table(duration_s: float = 60.0, scenario: str = "sim-velocity", r
     per = 1e6 / periods
     outside = wall
     for key in sorted(spent, key=lambda k: -spent[k]):
-        if key != "_PersistentOsqp.solve":
+        if key != "PersistentOsqpBackend.solve":
             outside -= spent[key]
-        name = ("  of which OSQP solve" if key == "_PersistentOsqp.solve" else key)
+        name = ("  of which OSQP solve" if key == "PersistentOsqpBackend.solve" else key)
         out(f"{name:<36}{spent[key] * per:>12.1f}{calls[key] / periods:>16.2f}{spent[key] / wall:>8.0%}")
     out(f"{'rest (Drake, leader, logger)':<36}{outside * per:>12.1f}{'':>16}{outside / wall:>8.0%}")
     out(f"{'whole period':<36}{wall * per:>12.1f}{'':>16}{1:>8.0%}")
@@ -604,7 +589,7 @@ def main(argv=None) -> int:
     if not args.no_step:
         print(f"Per-step time of the MPC update ({steps} recorded closed-loop steps per row for N <= 10, "
               f"half that above; jerk bounds on)")
-        step_table(Ns, FORMULATIONS, steps, with_cvxpy)
+        step_table(Ns, KINDS, steps, with_cvxpy)
     if args.settings:
         print("OSQP settings (persistent workspace, N = 10)")
         settings_table(steps=steps)

@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from diagrams.scenario import ScenarioConfig
+from systems.follower_base import CONTROLLER_FAULTS, ControllerParams, FaultWindow
+from systems.mpc_qp import KinematicBounds
 from systems.omnibase import command_kind_of_controller
 
 
@@ -36,6 +40,22 @@ def estimator_params(config: ScenarioConfig):
     return config
 
 
-def controller_params(config: ScenarioConfig):
-    """The argument of `systems.mpc.add_controller` (besides the builder)."""
-    return config
+def controller_params(config: ScenarioConfig) -> ControllerParams:
+    """The argument of `systems.mpc.add_controller` (besides the builder): the controller
+    section in SI units (theta bounds from degrees), the control start, and the
+    controller-side faults of sensor.faults ("solver_fail", "nan_target") as windows."""
+    c = config.controller
+
+    def si(values):
+        v = np.array(values, dtype=float)
+        v[2] = math.radians(v[2])
+        return v
+
+    bounds = KinematicBounds(si(c.v_max), si(c.a_max), si(c.j_max), bool(c.use_jerk))
+    faults = tuple(FaultWindow(f.kind, float(f.start_s), float(f.duration_s))
+                   for f in config.sensor.faults if f.kind in CONTROLLER_FAULTS)
+    return ControllerParams(kind=c.kind, N=int(c.N), dt=float(c.dt), bounds=bounds,
+                            weight_scale=float(c.weight_scale), weight_decay=float(c.weight_decay),
+                            accel_cost=float(c.accel_cost), solver=c.solver,
+                            velocity_state=c.velocity_state, offset_s=float(c.offset_s),
+                            control_start_s=float(config.sim.control_start_s), faults=faults)

@@ -7,8 +7,11 @@ Cost (paper (15)/(24)):
 
 which is 1/2 (r - C ubar)^T W (r - C ubar) expanded (paper (14)), plus the optional Sect. VII
 smoothing term (see `accel_cost` below). Constraints are rows `lower <= A ubar <= upper`
-(paper "A ubar <= b", written two-sided); A is constant for a given formulation, only the
+(paper "A ubar <= b", written two-sided); A is constant for a given command kind, only the
 bounds move with the state, so a solver program can be built once and updated in place.
+
+The command kind is what the base is sent (`systems.omnibase.VELOCITY_COMMAND` or
+`ACCELERATION_COMMAND`): it selects the paper's velocity-level or acceleration-level MPC.
 
 Velocity level (Sect. IV-B), command u = robot velocity (m/s, m/s, rad/s):
     model (9):   p_{k+1} = p_k + u_k dt
@@ -42,31 +45,22 @@ Sect. VII term `accel_cost` (>= 0), added to J as accel_cost * sum_i ||a_{k+i}||
 The axes are summed unweighted (theta in rad/s^2). At the velocity level the 1/dt^2 makes
 the same accel_cost much stronger than at the acceleration level.
 
-Bounds in `ControllerConfig` are per axis (x m, y m, theta deg); `KinematicBounds.from_config`
-converts the theta entries to rad at this edge. Nothing else here uses degrees.
+Bounds are per axis in SI units (x, y in m/s^k, theta in rad/s^k); the scenario files give
+theta in degrees and `diagrams.params.controller_params` converts them. Nothing here uses
+degrees.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
-VELOCITY = "velocity"
-ACCELERATION = "acceleration"
+from systems.lipm import unwrap_near
+from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND
 
 # Intervals of u_k whose ends cross by less than this (relative) are rounding, not empty.
 EMPTY_TOLERANCE = 1e-12
-
-
-def formulation_of_kind(kind: str) -> str:
-    """The QP formulation ("velocity" or "acceleration") of a `controller.kind`."""
-    if kind in ("velocity", "velocity_held", "reactive"):
-        return VELOCITY
-    if kind in ("acceleration", "acceleration_held"):
-        return ACCELERATION
-    raise ValueError(f"unknown controller kind {kind!r}")
 
 
 @dataclasses.dataclass
@@ -77,17 +71,6 @@ class KinematicBounds:
     a_max: np.ndarray
     j_max: np.ndarray
     use_jerk: bool = True
-
-    @staticmethod
-    def from_config(controller) -> "KinematicBounds":
-        """From a `ControllerConfig` (theta bounds given in degrees there)."""
-        def si(values):
-            v = np.array(values, dtype=float)
-            v[2] = math.radians(v[2])
-            return v
-
-        return KinematicBounds(si(controller.v_max), si(controller.a_max), si(controller.j_max),
-                               bool(controller.use_jerk))
 
 
 def default_weights(N: int, weight_scale: float = 20.0, weight_decay: float = 2.0) -> np.ndarray:
@@ -101,24 +84,24 @@ def default_weights(N: int, weight_scale: float = 20.0, weight_decay: float = 2.
     return np.diag(np.repeat([weight_scale / weight_decay**j for j in range(1, N + 1)], 3))
 
 
-def prediction_matrix(formulation: str, N: int, dt: float) -> np.ndarray:
+def prediction_matrix(command_kind: str, N: int, dt: float) -> np.ndarray:
     """C of (12) (velocity) or (22) (acceleration), shape (3N, 3N)."""
     i = np.arange(1, N + 1)[:, None]
     j = np.arange(1, N + 1)[None, :]
-    if formulation == VELOCITY:
+    if command_kind == VELOCITY_COMMAND:
         blocks = np.where(j <= i, dt, 0.0)
-    elif formulation == ACCELERATION:
+    elif command_kind == ACCELERATION_COMMAND:
         blocks = np.where(j <= i, (i - j + 0.5) * dt * dt, 0.0)
     else:
-        raise ValueError(formulation)
+        raise ValueError(command_kind)
     return np.kron(blocks, np.eye(3))
 
 
-def free_response(formulation: str, N: int, dt: float, p_r, v_r=None) -> np.ndarray:
+def free_response(command_kind: str, N: int, dt: float, p_r, v_r=None) -> np.ndarray:
     """The constant (ubar-independent) part of pbar_r: (11) or (21), shape (3N,)."""
     p_r = np.asarray(p_r, dtype=float)
     out = np.tile(p_r, N)
-    if formulation == ACCELERATION:
+    if command_kind == ACCELERATION_COMMAND:
         v_r = np.asarray(v_r, dtype=float)
         out = out + np.kron(np.arange(1, N + 1, dtype=float), v_r) * dt
     return out
@@ -139,123 +122,25 @@ def cumulative_matrix(N: int, dt: float) -> np.ndarray:
     return np.kron(np.tril(np.ones((N, N))), np.eye(3)) * dt
 
 
-class MpcQp:
-    """The QP of one formulation: constant matrices, and the state-dependent vectors.
+class CommandBounds:
+    """The bounds on one command u_k and the projections onto them, for one command kind.
+
+    What a controller needs to keep a single command inside the paper's bounds ((16)-(18) or
+    (25)-(27) restricted to u_k) without a horizon or a QP: the reactive follower projects
+    its proportional command with it, the MPC its fallback commands (`MpcQp` is one).
 
     Args:
-        formulation: "velocity" (Sect. IV-B) or "acceleration" (Sect. IV-C).
-        N: horizon length; dt: control period [s].
+        command_kind: `VELOCITY_COMMAND` (Sect. IV-B) or `ACCELERATION_COMMAND` (Sect. IV-C).
+        dt: control period [s].
         bounds: `KinematicBounds` in SI units.
-        weights: W (3N x 3N), default `default_weights(N, weight_scale)`.
-        accel_cost: Sect. VII weight (module docstring).
-
-    Attributes (constant): C, W, W_tilde (= C^T W C), hessian (W_tilde plus the accel_cost
-    part), A (rows x 3N), row_names (one tag per row: "vel", "acc" or "jerk").
     """
 
-    def __init__(self, formulation: str, N: int, dt: float, bounds: KinematicBounds,
-                 weights=None, weight_scale: float = 20.0, accel_cost: float = 0.0,
-                 weight_decay: float = 2.0):
-        if formulation not in (VELOCITY, ACCELERATION):
-            raise ValueError(formulation)
-        self.formulation = formulation
-        self.N = int(N)
+    def __init__(self, command_kind: str, dt: float, bounds: KinematicBounds):
+        if command_kind not in (VELOCITY_COMMAND, ACCELERATION_COMMAND):
+            raise ValueError(command_kind)
+        self.command_kind = command_kind
         self.dt = float(dt)
         self.bounds = bounds
-        self.accel_cost = float(accel_cost)
-        self.W = (default_weights(self.N, weight_scale, weight_decay) if weights is None
-                  else np.asarray(weights, float))
-        self.C = prediction_matrix(formulation, self.N, self.dt)
-        self.W_tilde = self.C.T @ self.W @ self.C
-        self.hessian = self.W_tilde.copy()
-        n = 3 * self.N
-        I = np.eye(n)
-        D1 = difference_matrix(self.N)
-        if formulation == VELOCITY:
-            blocks = [("vel", I), ("acc", D1)]
-            if bounds.use_jerk:
-                blocks.append(("jerk", second_difference_matrix(self.N)))
-            if self.accel_cost > 0:
-                self.hessian = self.hessian + 2.0 * self.accel_cost / self.dt**2 * D1.T @ D1
-        else:
-            blocks = [("vel", cumulative_matrix(self.N, self.dt)), ("acc", I)]
-            if bounds.use_jerk:
-                blocks.append(("jerk", D1))
-            if self.accel_cost > 0:
-                self.hessian = self.hessian + 2.0 * self.accel_cost * I
-        self.hessian = 0.5 * (self.hessian + self.hessian.T)
-        self.A = np.vstack([m for _, m in blocks])
-        self.row_names = [name for name, m in blocks for _ in range(m.shape[0])]
-
-    # -- cost ------------------------------------------------------------------------
-
-    def residual(self, p_h_bar, p_r, v_r=None) -> np.ndarray:
-        """r of (13) or (23)."""
-        return np.asarray(p_h_bar, float).reshape(-1) - free_response(
-            self.formulation, self.N, self.dt, p_r, v_r)
-
-    def cost(self, p_h_bar, p_r, v_r=None, u_prev1=None):
-        """(hessian, h, c): J(ubar) = 1/2 ubar^T hessian ubar + h^T ubar + c."""
-        r = self.residual(p_h_bar, p_r, v_r)
-        h = -self.C.T @ self.W @ r
-        c = 0.5 * r @ self.W @ r
-        if self.accel_cost > 0 and self.formulation == VELOCITY:
-            u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
-            d0 = np.zeros(3 * self.N)
-            d0[:3] = u1
-            k = self.accel_cost / self.dt**2
-            h = h - 2.0 * k * difference_matrix(self.N).T @ d0
-            c = c + k * u1 @ u1
-        return self.hessian, h, c
-
-    def predicted_poses(self, ubar, p_r, v_r=None) -> np.ndarray:
-        """pbar_r (3N,) of (11)/(21) for a command sequence."""
-        return free_response(self.formulation, self.N, self.dt, p_r, v_r) + self.C @ np.asarray(ubar, float)
-
-    # -- constraints -----------------------------------------------------------------
-
-    def constraint_bounds(self, v_r=None, u_prev1=None, u_prev2=None):
-        """(lower, upper) of the rows A ubar, for the current state.
-
-        Velocity level: u_prev1 = u_{k-1}, u_prev2 = u_{k-2} (last applied velocity commands).
-        Acceleration level: v_r = robot velocity v_{r,k}, u_prev1 = u_{k-1} (last applied
-        acceleration command).
-        """
-        N, dt, b = self.N, self.dt, self.bounds
-        u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
-        u2 = np.zeros(3) if u_prev2 is None else np.asarray(u_prev2, float)
-        lows, ups = [], []
-        if self.formulation == VELOCITY:
-            vel = np.tile(b.v_max, N)
-            lows.append(-vel); ups.append(vel)
-            acc = np.tile(b.a_max * dt, N)
-            shift = np.zeros(3 * N); shift[:3] = u1                       # (17), i = 0
-            lows.append(shift - acc); ups.append(shift + acc)
-            if b.use_jerk:
-                jerk = np.tile(b.j_max * dt * dt, N)
-                shift = np.zeros(3 * N)
-                shift[:3] = 2.0 * u1 - u2                                  # (18), i = 0
-                if N > 1:
-                    shift[3:6] = -u1                                       # (18), i = 1
-                lows.append(shift - jerk); ups.append(shift + jerk)
-        else:
-            v = np.zeros(3) if v_r is None else np.asarray(v_r, float)
-            vel = np.tile(b.v_max, N)
-            vk = np.tile(v, N)
-            lows.append(-vel - vk); ups.append(vel - vk)                   # (25)
-            acc = np.tile(b.a_max, N)
-            lows.append(-acc); ups.append(acc)                             # (26)
-            if b.use_jerk:
-                jerk = np.tile(b.j_max * dt, N)
-                shift = np.zeros(3 * N); shift[:3] = u1                   # (27), i = 0
-                lows.append(shift - jerk); ups.append(shift + jerk)
-        return np.concatenate(lows), np.concatenate(ups)
-
-    def violation(self, ubar, v_r=None, u_prev1=None, u_prev2=None) -> float:
-        """Largest amount by which ubar leaves a row's bounds (0 if feasible)."""
-        lo, up = self.constraint_bounds(v_r, u_prev1, u_prev2)
-        a = self.A @ np.asarray(ubar, float)
-        return float(max(0.0, np.max(lo - a), np.max(a - up)))
 
     def first_command_limits(self, v_r=None, u_prev1=None, u_prev2=None):
         """The per-axis bounds on u_k alone, one interval per constraint type.
@@ -269,7 +154,7 @@ class MpcQp:
         dt, b = self.dt, self.bounds
         u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
         u2 = np.zeros(3) if u_prev2 is None else np.asarray(u_prev2, float)
-        if self.formulation == VELOCITY:
+        if self.command_kind == VELOCITY_COMMAND:
             limits = [("acc", u1 - b.a_max * dt, u1 + b.a_max * dt), ("vel", -b.v_max, b.v_max)]
             if b.use_jerk:
                 c = 2.0 * u1 - u2
@@ -316,7 +201,7 @@ class MpcQp:
             # That covers a velocity outside the bounds (the start state, or bounds tightened
             # while moving): the command brakes back at the allowed deceleration and jerk.
             # Should the rate bounds alone leave no u_k (the previous commands broke one), the
-            # acceleration bound alone is kept (level "acc" of both formulations).
+            # acceleration bound alone is kept (level "acc" of both command kinds).
             rate = [(l, h) for name, l, h in limits if name != "vel"]
             (v_lo, v_up), = [(l, h) for name, l, h in limits if name == "vel"]
             r_lo = np.max([l for l, _ in rate], axis=0)
@@ -344,7 +229,7 @@ class MpcQp:
         b, dt = self.bounds, self.dt
         u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
         J = b.j_max * dt * dt
-        if self.formulation == VELOCITY:
+        if self.command_kind == VELOCITY_COMMAND:
             w_of = lambda u: u
             d_of = lambda u: u - u1
         else:
@@ -401,20 +286,134 @@ class MpcQp:
         """
         b, dt = self.bounds, self.dt
         u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
-        v = u1 if self.formulation == VELOCITY else (
+        v = u1 if self.command_kind == VELOCITY_COMMAND else (
             np.zeros(3) if v_r is None else np.asarray(v_r, float))
         mag = np.minimum(b.a_max, np.abs(v) / dt)
         if b.use_jerk:
             mag = np.minimum(mag, np.sqrt(2.0 * b.j_max * np.abs(v)))
         a_star = -np.sign(v) * mag
-        desired = u1 + a_star * dt if self.formulation == VELOCITY else a_star
+        desired = u1 + a_star * dt if self.command_kind == VELOCITY_COMMAND else a_star
         return self.project_first_command(desired, v_r, u_prev1, u_prev2)[0]
+
+
+class MpcQp(CommandBounds):
+    """The QP of one command kind: constant matrices, and the state-dependent vectors; the
+    bounds on u_k alone and their projections are `CommandBounds`'.
+
+    Args:
+        command_kind: `VELOCITY_COMMAND` (Sect. IV-B) or `ACCELERATION_COMMAND` (Sect. IV-C).
+        N: horizon length; dt: control period [s].
+        bounds: `KinematicBounds` in SI units.
+        weights: W (3N x 3N), default `default_weights(N, weight_scale)`.
+        accel_cost: Sect. VII weight (module docstring).
+
+    Attributes (constant): C, W, W_tilde (= C^T W C), hessian (W_tilde plus the accel_cost
+    part), A (rows x 3N), row_names (one tag per row: "vel", "acc" or "jerk").
+    """
+
+    def __init__(self, command_kind: str, N: int, dt: float, bounds: KinematicBounds,
+                 weights=None, weight_scale: float = 20.0, accel_cost: float = 0.0,
+                 weight_decay: float = 2.0):
+        super().__init__(command_kind, dt, bounds)
+        self.N = int(N)
+        self.accel_cost = float(accel_cost)
+        self.W = (default_weights(self.N, weight_scale, weight_decay) if weights is None
+                  else np.asarray(weights, float))
+        self.C = prediction_matrix(command_kind, self.N, self.dt)
+        self.W_tilde = self.C.T @ self.W @ self.C
+        self.hessian = self.W_tilde.copy()
+        n = 3 * self.N
+        I = np.eye(n)
+        D1 = difference_matrix(self.N)
+        if command_kind == VELOCITY_COMMAND:
+            blocks = [("vel", I), ("acc", D1)]
+            if bounds.use_jerk:
+                blocks.append(("jerk", second_difference_matrix(self.N)))
+            if self.accel_cost > 0:
+                self.hessian = self.hessian + 2.0 * self.accel_cost / self.dt**2 * D1.T @ D1
+        else:
+            blocks = [("vel", cumulative_matrix(self.N, self.dt)), ("acc", I)]
+            if bounds.use_jerk:
+                blocks.append(("jerk", D1))
+            if self.accel_cost > 0:
+                self.hessian = self.hessian + 2.0 * self.accel_cost * I
+        self.hessian = 0.5 * (self.hessian + self.hessian.T)
+        self.A = np.vstack([m for _, m in blocks])
+        self.row_names = [name for name, m in blocks for _ in range(m.shape[0])]
+
+    # -- cost ------------------------------------------------------------------------
+
+    def residual(self, p_h_bar, p_r, v_r=None) -> np.ndarray:
+        """r of (13) or (23)."""
+        return np.asarray(p_h_bar, float).reshape(-1) - free_response(
+            self.command_kind, self.N, self.dt, p_r, v_r)
+
+    def cost(self, p_h_bar, p_r, v_r=None, u_prev1=None):
+        """(hessian, h, c): J(ubar) = 1/2 ubar^T hessian ubar + h^T ubar + c."""
+        r = self.residual(p_h_bar, p_r, v_r)
+        h = -self.C.T @ self.W @ r
+        c = 0.5 * r @ self.W @ r
+        if self.accel_cost > 0 and self.command_kind == VELOCITY_COMMAND:
+            u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
+            d0 = np.zeros(3 * self.N)
+            d0[:3] = u1
+            k = self.accel_cost / self.dt**2
+            h = h - 2.0 * k * difference_matrix(self.N).T @ d0
+            c = c + k * u1 @ u1
+        return self.hessian, h, c
+
+    def predicted_poses(self, ubar, p_r, v_r=None) -> np.ndarray:
+        """pbar_r (3N,) of (11)/(21) for a command sequence."""
+        return free_response(self.command_kind, self.N, self.dt, p_r, v_r) + self.C @ np.asarray(ubar, float)
+
+    # -- constraints -----------------------------------------------------------------
+
+    def constraint_bounds(self, v_r=None, u_prev1=None, u_prev2=None):
+        """(lower, upper) of the rows A ubar, for the current state.
+
+        Velocity level: u_prev1 = u_{k-1}, u_prev2 = u_{k-2} (last applied velocity commands).
+        Acceleration level: v_r = robot velocity v_{r,k}, u_prev1 = u_{k-1} (last applied
+        acceleration command).
+        """
+        N, dt, b = self.N, self.dt, self.bounds
+        u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
+        u2 = np.zeros(3) if u_prev2 is None else np.asarray(u_prev2, float)
+        lows, ups = [], []
+        if self.command_kind == VELOCITY_COMMAND:
+            vel = np.tile(b.v_max, N)
+            lows.append(-vel); ups.append(vel)
+            acc = np.tile(b.a_max * dt, N)
+            shift = np.zeros(3 * N); shift[:3] = u1                       # (17), i = 0
+            lows.append(shift - acc); ups.append(shift + acc)
+            if b.use_jerk:
+                jerk = np.tile(b.j_max * dt * dt, N)
+                shift = np.zeros(3 * N)
+                shift[:3] = 2.0 * u1 - u2                                  # (18), i = 0
+                if N > 1:
+                    shift[3:6] = -u1                                       # (18), i = 1
+                lows.append(shift - jerk); ups.append(shift + jerk)
+        else:
+            v = np.zeros(3) if v_r is None else np.asarray(v_r, float)
+            vel = np.tile(b.v_max, N)
+            vk = np.tile(v, N)
+            lows.append(-vel - vk); ups.append(vel - vk)                   # (25)
+            acc = np.tile(b.a_max, N)
+            lows.append(-acc); ups.append(acc)                             # (26)
+            if b.use_jerk:
+                jerk = np.tile(b.j_max * dt, N)
+                shift = np.zeros(3 * N); shift[:3] = u1                   # (27), i = 0
+                lows.append(shift - jerk); ups.append(shift + jerk)
+        return np.concatenate(lows), np.concatenate(ups)
+
+    def violation(self, ubar, v_r=None, u_prev1=None, u_prev2=None) -> float:
+        """Largest amount by which ubar leaves a row's bounds (0 if feasible)."""
+        lo, up = self.constraint_bounds(v_r, u_prev1, u_prev2)
+        a = self.A @ np.asarray(ubar, float)
+        return float(max(0.0, np.max(lo - a), np.max(a - up)))
 
 
 def unwrap_headings(p_h_bar, reference_heading: float) -> np.ndarray:
     """pbar_h (3N,) with headings made continuous, the first next to `reference_heading`."""
-    from systems.lipm import unwrap_near
-
     p = np.array(p_h_bar, dtype=float).reshape(-1, 3)
     prev = float(reference_heading)
     for i in range(p.shape[0]):
@@ -465,3 +464,11 @@ class AffineUpdate:
         if not np.allclose(B_lo, B_up, rtol=0.0, atol=1e-12) or np.any(h0 != 0.0):
             raise AssertionError("constraint bounds or h not of the expected affine form")
         return AffineUpdate(H_target, H_state, lo0, up0, B_lo)
+
+
+# --- Transitional names, for callers outside the MPC's files (analysis/metrics.py,
+# analysis/figures.py) until they use systems.omnibase's; delete on merge. -----------------
+from systems.omnibase import command_kind_of_controller as formulation_of_kind  # noqa: E402,F401
+
+VELOCITY = VELOCITY_COMMAND
+ACCELERATION = ACCELERATION_COMMAND

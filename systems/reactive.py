@@ -6,40 +6,43 @@ import time
 
 import numpy as np
 
+from systems.follower_base import ControllerParams, FollowerBase
 from systems.lipm import wrap_angle
-from systems.mpc import _CommandSystemBase
-from systems.mpc_qp import VELOCITY
+from systems.mpc_qp import CommandBounds
+from systems.omnibase import VELOCITY_COMMAND
 
 
-class ReactiveFollower(_CommandSystemBase):
-    """Saturated proportional control on the current tracked frame (controller.kind "reactive").
+class ReactiveFollower(FollowerBase):
+    """Saturated proportional control on the current tracked frame (controller kind "reactive").
 
     u_k = proj( K (p_h,k - p_r,k) ), the heading error wrapped to (-pi, pi], K = `gain` [1/s]
     (default 1 / (N dt): the error time constant equals the MPC's preview window), projected
     per axis on the same velocity (16), acceleration (17) and jerk (18) bounds as the
-    velocity-level MPC (`MpcQp.project_first_command`). The command is a velocity.
+    velocity-level MPC (`CommandBounds.project_first_command`). The command is a velocity.
 
     Ports, state and timing are those of `FollowerMpc` (see there): inputs `predicted_target`
     (3N, unused), `current_target` (3), `robot_pose` (3), `robot_velocity` (3, unused);
-    outputs `command` (3, m/s, m/s, rad/s; zero before sim.control_start_s) and
+    outputs `command` (3, m/s, m/s, rad/s; zero before params.control_start_s) and
     `solver_status` (4 = [0 ok / 1 fallback (NaN input: brake), compute ms, 0, active]).
     """
 
-    def __init__(self, config, gain: float | None = None):
-        super().__init__(config, "ReactiveFollower", VELOCITY)
+    def __init__(self, params: ControllerParams, gain: float | None = None):
+        bounds = CommandBounds(VELOCITY_COMMAND, params.dt, params.bounds)
+        super().__init__(params, "ReactiveFollower", VELOCITY_COMMAND, bounds)
+        self._projection = bounds
         self._gain = float(gain) if gain is not None else 1.0 / (self._N * self._dt)
 
     @property
     def gain(self) -> float:
         return self._gain
 
-    def _compute(self, context, u1, u2, extra=None):
+    def compute(self, context, u1, u2, extra):
         started = time.perf_counter()
         pose = np.asarray(self._pose.Eval(context), float)
         target = np.asarray(self._current.Eval(context), float)
         if not (np.all(np.isfinite(target)) and np.all(np.isfinite(pose))):
-            return self._fallback(np.zeros(3), u1, u2, started)
+            return self.fallback(np.zeros(3), u1, u2, started)
         error = target - pose
         error[2] = wrap_angle(error[2])
-        u, _ = self._qp_bounds.project_first_command(self._gain * error, None, u1, u2)
+        u, _ = self._projection.project_first_command(self._gain * error, None, u1, u2)
         return u, 0, (time.perf_counter() - started) * 1e3, 0, False

@@ -1,4 +1,4 @@
-"""The two OSQP paths of FollowerMpc (issue 6): Drake's OsqpSolver per step ("osqp") and the
+"""The two OSQP paths of FollowerMpc: Drake's OsqpSolver per step ("osqp") and the
 persistent, warm-started workspace ("osqp_persistent") agree on every step of short closed
 loops, and the persistent path's commands satisfy every bound.
 
@@ -15,6 +15,7 @@ velocity level, a_max at the acceleration level):
 """
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -22,6 +23,7 @@ import pytest
 
 from analysis.bench import record_inputs, scenario_for
 from analysis.metrics import bound_checks, count_bound_violations
+from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from diagrams.simulate import simulate
 from systems.mpc import BOUND_BACKOFF, FollowerMpc
@@ -40,9 +42,7 @@ def recorded(request):
 
 
 def _with_solver(config, solver):
-    c = copy.deepcopy(config)
-    c.controller.solver = solver
-    return c
+    return dataclasses.replace(params.controller_params(config), solver=solver)
 
 
 def test_the_two_osqp_paths_agree_on_every_step(recorded):
@@ -71,7 +71,7 @@ def test_the_two_osqp_paths_agree_on_every_step(recorded):
 
 def test_persistent_commands_satisfy_every_bound(recorded):
     kind, config, inputs = recorded
-    mpc = FollowerMpc(config)
+    mpc = FollowerMpc(params.controller_params(config))
     qp = mpc.qp
     for target, pose, velocity, u1, u2 in inputs:
         u, status, _, _ = mpc.step(target, pose, velocity, u1, u2)
@@ -83,6 +83,43 @@ def test_persistent_commands_satisfy_every_bound(recorded):
         ubar, ok, _ = mpc.solve_qp(unwrap_headings(target, pose[2]), pose, velocity, u1, u2)
         assert ok
         assert qp.violation(ubar, velocity, u1, u2) <= SOLUTION_TOL
+
+
+# Each backend's first command against a tight Clarabel solution, per axis relative to the
+# level's own bound: (every step, 99% of steps). Measured on these runs (seed 0): velocity
+# <= 2.2e-6 for all; acceleration OSQP max 1.7e-3 / p99 5.6e-4, Clarabel max 3.4e-5.
+AGAINST_CLARABEL = {("velocity", "osqp"): (1e-5, 1e-5), ("acceleration", "osqp"): (5e-3, 1e-3),
+                    ("velocity", "clarabel"): (1e-5, 1e-5), ("acceleration", "clarabel"): (1e-4, 1e-5)}
+
+
+def test_every_backend_agrees_with_clarabel_on_recorded_steps(recorded):
+    """Through the backend interface (`solve(h, lo, up)` on one FollowerMpc's program): each
+    named chain, and the persistent workspace alone (no unconstrained check, no retry)."""
+    from systems.qp_backends import DrakeBackend, PersistentOsqpBackend, backend_for
+
+    kind, config, inputs = recorded
+    p = params.controller_params(config)
+    loader = FollowerMpc(p)
+    reference = DrakeBackend.clarabel(loader.program, tolerance=1e-10)
+    backends = {name: backend_for(name, FollowerMpc(p).program, p.N)
+                for name in ("osqp_persistent", "osqp", "clarabel")}
+    backends["persistent workspace alone"] = PersistentOsqpBackend.from_program(FollowerMpc(p).program, p.N)
+    bound = p.bounds.v_max if kind == "velocity" else p.bounds.a_max
+    rel = {name: [] for name in backends}
+    solver_calls = 0
+    for step in inputs:
+        h, lo, up = loader.qp_vectors(*step)
+        ref = reference.solve(h, lo, up)
+        assert ref.solved
+        for name, backend in backends.items():
+            result = backend.solve(h, lo, up)
+            assert result.solved and result.solve_ms > 0.0, name
+            rel[name].append(np.max(np.abs(result.x[:3] - ref.x[:3]) / bound))
+            solver_calls += name == "osqp_persistent" and result.iterations > 0
+    assert solver_calls > len(inputs) // 2, "the steps should exercise the solver, not only the free check"
+    for name, values in rel.items():
+        every, most = AGAINST_CLARABEL[(kind, "clarabel" if name == "clarabel" else "osqp")]
+        assert np.max(values) <= every and np.percentile(values, 99) <= most, (name, np.max(values))
 
 
 @pytest.mark.parametrize("name", ["sim-velocity", "sim-acceleration"])
@@ -108,7 +145,7 @@ def test_commands_riding_into_the_velocity_bound_keep_every_bound_exactly(solver
     config = ScenarioConfig()
     config.controller.kind = kind
     config.controller.solver = solver
-    mpc = FollowerMpc(config)
+    mpc = FollowerMpc(params.controller_params(config))
     qp = mpc.qp
     b = qp.bounds
     dt = config.controller.dt
@@ -142,7 +179,7 @@ def test_the_benchmarks_leaf_update_replays_what_step_computes(recorded):
 
     kind, config, inputs = recorded
     prepare, run, result = method_leaf_update(config, "osqp_persistent")
-    mpc = FollowerMpc(config)
+    mpc = FollowerMpc(params.controller_params(config))
     for step in inputs:
         prepare(step)
         u_leaf = result(run(step))[0]
@@ -162,12 +199,12 @@ BOUNDS = KinematicBounds(np.array([1.5, 1.5, math.pi]), np.array([3.0, 3.0, 2 * 
                          np.array([105.0, 105.0, math.radians(25200.0)]), True)
 
 
-@pytest.mark.parametrize("formulation", ["velocity", "acceleration"])
+@pytest.mark.parametrize("command_kind", ["velocity", "acceleration"])
 @pytest.mark.parametrize("use_jerk,accel_cost", [(True, 0.0), (False, 0.0), (True, 0.02)])
-def test_affine_maps_equal_cost_and_bounds(formulation, use_jerk, accel_cost):
+def test_affine_maps_equal_cost_and_bounds(command_kind, use_jerk, accel_cost):
     bounds = copy.copy(BOUNDS)
     bounds.use_jerk = use_jerk
-    qp = MpcQp(formulation, 7, 0.01, bounds, accel_cost=accel_cost)
+    qp = MpcQp(command_kind, 7, 0.01, bounds, accel_cost=accel_cost)
     maps = AffineUpdate.of(qp)
     rng = np.random.default_rng(0)
     for _ in range(10):
@@ -184,27 +221,27 @@ def test_update_vectors_and_first_command_interval_match_mpc_qp(kind):
     config = ScenarioConfig()
     config.controller.kind = kind
     config.controller.solver = "osqp_persistent"
-    mpc = FollowerMpc(config)
+    mpc = FollowerMpc(params.controller_params(config))
     qp = mpc.qp
     rng = np.random.default_rng(1)
     for _ in range(10):
         pose = rng.normal(size=3) * [1, 1, 10]
         target = rng.normal(size=30) * 3  # headings far from continuous: unwrapping matters
         velocity, u1, u2 = rng.normal(size=(3, 3))
-        mpc._load(target, pose, velocity, u1, u2)
+        h_mpc, lo_mpc, up_mpc = mpc.qp_vectors(target, pose, velocity, u1, u2)
         _, h, _ = qp.cost(unwrap_headings(target, pose[2]), pose, velocity, u1)
         lo, up = qp.constraint_bounds(velocity, u1, u2)
-        np.testing.assert_allclose(mpc._h, mpc._cost_scale * h, rtol=1e-9, atol=1e-9 * np.max(np.abs(mpc._h)))
+        np.testing.assert_allclose(h_mpc, mpc.cost_scale * h, rtol=1e-9, atol=1e-9 * np.max(np.abs(h_mpc)))
         # The program's bounds: the true ones shrunk by (i + 1) BOUND_BACKOFF of each row's
         # bound on the rows of horizon period i (blocks of 3N rows, 3 per period).
         half = np.where(np.isfinite(up - lo), 0.5 * (up - lo), 0.0)
         period = np.arange(len(lo)) % 30 // 3
-        np.testing.assert_allclose(mpc._lo, lo + BOUND_BACKOFF * (period + 1) * half, atol=1e-14)
-        np.testing.assert_allclose(mpc._up, up - BOUND_BACKOFF * (period + 1) * half, atol=1e-14)
-        assert (mpc._lo > lo).all() and (mpc._up < up).all()
+        np.testing.assert_allclose(lo_mpc, lo + BOUND_BACKOFF * (period + 1) * half, atol=1e-14)
+        np.testing.assert_allclose(up_mpc, up - BOUND_BACKOFF * (period + 1) * half, atol=1e-14)
+        assert (lo_mpc > lo).all() and (up_mpc < up).all()
         # The command is clipped onto the true interval of u_k.
         lo0, up0 = qp.first_command_interval(velocity, u1, u2)
-        np.testing.assert_allclose(mpc._first_interval(), (lo0, up0), atol=1e-12)
+        np.testing.assert_allclose(mpc.loaded_first_interval(), (lo0, up0), atol=1e-12)
 
 
 @pytest.mark.parametrize("solver", ["osqp", "osqp_persistent"])
@@ -213,7 +250,7 @@ def test_unconstrained_steps_are_exact_and_print_nothing(solver, capfd):
     (OSQP's polish prints "Polishing not needed ..." unconditionally when no row is active)."""
     config = ScenarioConfig()
     config.controller.solver = solver
-    mpc = FollowerMpc(config)
+    mpc = FollowerMpc(params.controller_params(config))
     pose = np.array([0.2, -0.1, 0.3])
     target = np.tile(pose, 10) + np.kron(np.arange(1, 11), [2e-4, -1e-4, 1e-4])  # 2 cm/s drift
     u1 = u2 = np.array([0.02, -0.01, 0.01])
