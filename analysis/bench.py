@@ -563,7 +563,7 @@ def main(argv=None) -> int:
     """Entry point of `pbdr bench` / benchmarks/bench_mpc.py: prints the machine and the tables."""
     ap = argparse.ArgumentParser(prog="pbdr bench", description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=600,
-                    help="recorded control steps per (formulation, N <= 10; half that for larger N)")
+                    help="recorded control steps per (controller kind, N <= 10; half that for larger N)")
     ap.add_argument("--loop-N-solvers", nargs="+", default=["osqp_persistent"],
                     help="solvers of the closed-loop rows over N (osqp at N = 40 takes minutes)")
     ap.add_argument("--N", type=int, nargs="+", default=list(DEFAULT_NS))

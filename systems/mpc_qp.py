@@ -1,4 +1,4 @@
-"""The MPC of the paper (Sect. IV) as a quadratic program: pure numpy, no Drake context.
+"""The MPC of the paper (Sect. IV) as a quadratic program: numpy math, no Drake context.
 
 Decision variable: ubar = (u_k, ..., u_{k+N-1}) in R^{3N}, flattened [ux0, uy0, uth0, ux1, ...].
 Cost (paper (15)/(24)):
