@@ -105,8 +105,8 @@ class FollowerMpc(FollowerBase):
     inputs hold NaN or the solver fails, the command is `MpcQp.brake_command` (every bound
     on u_k respected, braking at the allowed deceleration/jerk) and status is 1.
 
-    Solver (`backend`): `qp_backends.backend_for(params.solver, program, N)` unless a
-    `backend` factory is given (a callable (program, N) -> QpBackend):
+    Solver (`backend`): `qp_backends.backend_for(params.solver, program, N)` unless
+    `make_backend` is given (a callable (program, N) -> QpBackend):
       - "osqp_persistent" (default): one OSQP workspace set up once from the program's
         Hessian and constraint matrix, warm-started from the previous solution shifted one
         period; each period only q, l, u are updated;
@@ -130,7 +130,7 @@ class FollowerMpc(FollowerBase):
     backends or when the program is asked for (`program`).
     """
 
-    def __init__(self, params: ControllerParams, backend=None):
+    def __init__(self, params: ControllerParams, make_backend=None):
         params = _params_of(params)
         if params.kind == "reactive":
             raise ValueError("controller kind 'reactive' is ReactiveFollower, not FollowerMpc")
@@ -199,7 +199,7 @@ class FollowerMpc(FollowerBase):
         # discarded inside its windows, as when OSQP hits its iteration cap and the Clarabel
         # retry fails too), "nan_target" on the target input.
         self._now = -math.inf  # time of the period being computed (the fault windows' clock)
-        solver = (backend(self._prog, N) if backend is not None
+        solver = (make_backend(self._prog, N) if make_backend is not None
                   else backend_for(params.solver, self._prog, N))
         failing = [f for f in params.faults if f.kind == "solver_fail"]
         if failing:
@@ -373,9 +373,10 @@ class FollowerMpc(FollowerBase):
         result = self._backend.solve(h, lo, up)
         return result.x, result.solved, result.iterations
 
-    # --- Transitional: tests/test_faults.py sets `force_solver_failure` and reaches into
+    # --- Transitional: tests/test_faults.py and tests/test_properties.py set
+    # `force_solver_failure`, and tests/test_faults.py reaches into
     # the solver (`_solver`, `_options`, `_retry`); delete these once it composes
-    # `qp_backends.FailingBackend` / `RetryBackend` itself (`backend=`). ------------------
+    # `qp_backends.FailingBackend` / `DrakeBackend` itself (`make_backend=`). -------------
 
     def _retry_stage(self):
         backend = self._backend
