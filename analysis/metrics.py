@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from systems.lipm import wrap_angle
-from systems.mpc_qp import ACCELERATION, formulation_of_kind
+from systems.omnibase import ACCELERATION_COMMAND, command_kind_of_controller
 
 # A command or derivative counts as a bound violation only beyond this relative tolerance
 # (solver tolerance and floating point); see `count_bound_violations`.
@@ -61,7 +61,7 @@ def command_derivatives(commands, dt: float):
 
 
 def _is_acceleration_level(config) -> bool:
-    return formulation_of_kind(config.controller.kind) == ACCELERATION
+    return command_kind_of_controller(config.controller.kind) == ACCELERATION_COMMAND
 
 
 def commanded_accel_jerk(config, commands):

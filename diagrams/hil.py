@@ -37,7 +37,6 @@ from systems.lcm_decoder import SignalDecoder
 from systems.lcm_encoder import SignalEncoder
 from systems.leader import add_leader
 from systems.lrf import add_sensor
-from systems.mpc_qp import KinematicBounds
 from systems.omnibase import add_omnibase, command_kind_of_controller
 
 # What the world logs (name -> (block key, port)), at the control period.
@@ -150,7 +149,7 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     kind = command_kind_of_controller(c.kind)
     watchdog = builder.AddSystem(CommandWatchdog(WatchdogParams(
         command_kind=kind, period_s=c.dt, offset_s=config.hil.controller_offset_s + 0.5 * c.dt,
-        bounds=KinematicBounds.from_config(c), timeout_s=config.robot.command_timeout_s)))
+        bounds=params.controller_params(config).bounds, timeout_s=config.robot.command_timeout_s)))
     builder.Connect(decoder.get_output_port(0), watchdog.GetInputPort("command_message"))
     builder.Connect(base.GetOutputPort("robot_velocity"), watchdog.GetInputPort("robot_velocity"))
     builder.Connect(watchdog.GetOutputPort("command"), base.GetInputPort("command"))

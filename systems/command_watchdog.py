@@ -12,11 +12,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from systems.mpc_qp import KinematicBounds, MpcQp
-
-# The brake's own plan needs only the bounds of the next command: a horizon of two.
-_BRAKE_HORIZON = 2
-
+from systems.mpc_qp import CommandBounds, KinematicBounds
 
 @dataclasses.dataclass
 class WatchdogParams:
@@ -52,7 +48,7 @@ class CommandWatchdog(LeafSystem):
     Periodic discrete update every `period_s` at `offset_s`: a command is fresh when its
     sent time is at most `timeout_s` before now and it is finite; the state keeps the last
     two applied commands (the brake's rate bounds start from them). The brake is
-    `MpcQp.brake_command`: per axis the jerk-limited stopping profile, projected on every
+    `CommandBounds.brake_command`: per axis the jerk-limited stopping profile, projected on every
     bound of the next command. The sent time is the follower's clock: the two share one
     time base (a common start in `pbdr hil`; on hardware, synchronised clocks).
     """
@@ -61,7 +57,7 @@ class CommandWatchdog(LeafSystem):
         super().__init__()
         self.set_name("CommandWatchdog")
         self._params = params
-        self._brake = MpcQp(params.command_kind, _BRAKE_HORIZON, params.period_s, params.bounds)
+        self._brake = CommandBounds(params.command_kind, params.period_s, params.bounds)
         self._message = self.DeclareVectorInputPort("command_message", 5)
         self._velocity = self.DeclareVectorInputPort("robot_velocity", 3)
         # state: [u_{k-1} (3), u_{k-2} (3), braking]
