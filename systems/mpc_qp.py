@@ -276,24 +276,73 @@ class CommandBounds:
         return np.where(none, np.inf, out)
 
     def brake_command(self, v_r=None, u_prev1=None, u_prev2=None):
-        """A command that brings the robot to rest within every bound on u_k.
+        """A command that brings the robot to rest within every bound on u_k, without
+        overshooting zero velocity.
 
-        Per axis, the deceleration aimed for is the jerk-limited stopping profile
-        a* = -sign(v) min(a_max, sqrt(2 j_max |v|), |v|/dt) (the acceleration reaches zero as
-        the velocity does), then projected on the bounds of u_k (`project_first_command`).
-        The velocity v is the last commanded velocity at the velocity level, the measured
-        robot velocity at the acceleration level.
+        Per axis, the next acceleration is `braking_acceleration`: the strongest
+        deceleration from which the acceleration can still be ramped back to zero at the jerk
+        bound before the velocity crosses zero; then projected on the bounds of u_k
+        (`project_first_command`). The velocity v is the last commanded velocity at the
+        velocity level, the measured robot velocity at the acceleration level; the current
+        acceleration the last commanded one.
         """
         b, dt = self.bounds, self.dt
         u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
-        v = u1 if self.command_kind == VELOCITY_COMMAND else (
-            np.zeros(3) if v_r is None else np.asarray(v_r, float))
-        mag = np.minimum(b.a_max, np.abs(v) / dt)
-        if b.use_jerk:
-            mag = np.minimum(mag, np.sqrt(2.0 * b.j_max * np.abs(v)))
-        a_star = -np.sign(v) * mag
-        desired = u1 + a_star * dt if self.command_kind == VELOCITY_COMMAND else a_star
+        u2 = np.zeros(3) if u_prev2 is None else np.asarray(u_prev2, float)
+        if self.command_kind == VELOCITY_COMMAND:
+            v, a = u1, (u1 - u2) / dt
+        else:
+            v, a = (np.zeros(3) if v_r is None else np.asarray(v_r, float)), u1
+        j_max = b.j_max if b.use_jerk else None
+        a_next = braking_acceleration(v, a, dt, b.a_max, j_max)
+        desired = u1 + a_next * dt if self.command_kind == VELOCITY_COMMAND else a_next
         return self.project_first_command(desired, v_r, u_prev1, u_prev2)[0]
+
+
+def _stopping_velocity(v, a_next, dt, j_max):
+    """v after a period at a_next (< 0 decelerates v >= 0) plus the velocity change while the
+    acceleration is then ramped to zero in steps of j_max dt: the velocity at which the
+    robot comes to rest (per axis). Below zero: braking at a_next overshoots."""
+    total = v + a_next * dt
+    steps = np.ceil(np.maximum(0.0, -a_next) / (j_max * dt) - 1e-12)
+    for i in range(1, int(np.max(steps)) + 1 if steps.size else 1):
+        total = total + dt * np.minimum(0.0, a_next + i * j_max * dt)
+    return total
+
+
+def braking_acceleration(v, a, dt: float, a_max, j_max=None, iterations: int = 60) -> np.ndarray:
+    """The next acceleration of a time-optimal stop without overshoot, per axis.
+
+    Among the accelerations reachable from `a` in one period (|a'| <= a_max, and
+    |a' - a| <= j_max dt with a jerk bound), the most decelerating a' from which ramping
+    the acceleration back to zero at the jerk bound ends at rest with the velocity's sign
+    kept (`_stopping_velocity` >= 0; found by bisection, the stop velocity being monotone in
+    a'). Without a jerk bound: -sign(v) min(a_max, |v| / dt). If no reachable a' avoids
+    the overshoot (the deceleration is already too strong for the jerk bound), the least
+    decelerating one.
+
+    Args:
+        v: (3,) velocity; a: (3,) current acceleration; dt: period [s].
+        a_max, j_max: (3,) bounds (j_max None: no jerk bound).
+    """
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(a, dtype=float)
+    a_max = np.asarray(a_max, dtype=float)
+    if j_max is None:
+        return -np.sign(v) * np.minimum(a_max, np.abs(v) / dt)
+    j_max = np.asarray(j_max, dtype=float)
+    sign = np.where(v < 0.0, -1.0, 1.0)  # mirrored so that v >= 0
+    v, a = sign * v, sign * a
+    lo = np.maximum(-a_max, a - j_max * dt)
+    hi = np.maximum(lo, np.minimum(a_max, a + j_max * dt))
+    left, right = lo.copy(), hi.copy()
+    for _ in range(iterations):
+        mid = 0.5 * (left + right)
+        ok = _stopping_velocity(v, mid, dt, j_max) >= 0.0
+        right = np.where(ok, mid, right)
+        left = np.where(ok, left, mid)
+    out = np.where(_stopping_velocity(v, lo, dt, j_max) >= 0.0, lo, right)
+    return sign * out
 
 
 class MpcQp(CommandBounds):
