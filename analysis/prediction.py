@@ -563,6 +563,9 @@ def plot_horizons(path, result, title=""):
 
 def predict_motion(config, motion, horizons, seed=0, sensor_noise=True, predictor=None):
     """Sensor stream -> EstimatorCore -> Table II for a truth motion (Motion/LeaderMotion)."""
+    import dataclasses
+
+    from diagrams.params import estimator_params
     from systems.estimator import run_core
     from systems.lrf import sample_motion, sample_times
 
@@ -574,8 +577,10 @@ def predict_motion(config, motion, horizons, seed=0, sensor_noise=True, predicto
     ts = sample_times(config.sensor, motion.t[-1] - motion.t[0], motion.t[0])
     meas = sample_motion(motion.t, motion.waist_pose, motion.left_foot, motion.right_foot,
                          config.sensor, rng, t_samples=ts)
-    run = run_core(config, meas["t"], meas["waist"], meas["feet"], N=max(n_max, config.controller.N),
-                   predictor=predictor)
+    params = estimator_params(config)
+    params = dataclasses.replace(params, N=max(n_max, config.controller.N),
+                                 settings=dataclasses.replace(params.settings, predictor=predictor or params.settings.predictor))
+    run = run_core(params, meas["t"], meas["waist"], meas["feet"])
     scored = ~np.asarray(motion.double_support, dtype=bool)
     if getattr(motion, "valid", None) is not None:
         scored &= np.asarray(motion.valid, dtype=bool)  # recording artefacts left out of the scores
@@ -624,8 +629,8 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
     Returns:
         the prediction.json dict.
     """
+    from diagrams.params import estimator_params
     from diagrams.scenario import load_scenario
-    from systems.estimator import dancer_params
 
     trajectory_options = None
     if config is None:
@@ -639,7 +644,7 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     horizons = [float(h) for h in horizons]
-    params = dancer_params(config)
+    params = estimator_params(config).dancer
     if trajectory_csv is not None and trajectory is None:
         from analysis.trajectory_csv import read_trajectory_csv
 
@@ -692,9 +697,9 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
                                       horizons, config.controller.dt, d=config.controller.d)
         result["control_cv_of_ekf_state"] = {k: ctrl[k] for k in ("pos_rmse_m", "ang_rmse_deg")}
     # the other predictor on the same measurement stream, for comparison
-    from systems.estimator import EstimatorCore, PREDICTORS
+    from systems.estimator import PREDICTORS
 
-    used = EstimatorCore(config, N=1).predictor
+    used = config.estimator.predictor
     result["predictor"] = used
     result["variants"] = {}
     for other in PREDICTORS:

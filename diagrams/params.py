@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 
 from diagrams.scenario import ScenarioConfig
+from systems.estimator import EstimatorParams
+from systems.lipm import DancerParams
 from systems.omnibase import command_kind_of_controller
 
 
@@ -31,9 +33,15 @@ def base_params(config: ScenarioConfig) -> dict:
                 servo_lag_s=config.robot.servo_lag_s, initial_pose=[x, y, math.radians(theta_deg)])
 
 
-def estimator_params(config: ScenarioConfig):
-    """The argument of `systems.estimator.add_estimator` (besides the builder)."""
-    return config
+def estimator_params(config: ScenarioConfig) -> EstimatorParams:
+    """The argument of `systems.estimator.add_estimator` (besides the builder); without the
+    baseline (`dataclasses.replace(..., keep_baseline=True)` adds it)."""
+    d = config.dancer
+    return EstimatorParams(
+        dancer=DancerParams(m=d.m, m_s=d.m_s, I=d.I, z_c=d.z_c, g=d.g), settings=config.estimator,
+        period_s=config.controller.dt, N=config.controller.N, d=config.controller.d,
+        sensor_period_s=config.sensor.period_s, sensor_offset_s=config.sensor.offset_s,
+        controller_delay_s=config.controller.offset_s - config.estimator.offset_s)
 
 
 def controller_params(config: ScenarioConfig):

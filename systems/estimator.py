@@ -1,84 +1,76 @@
-"""Estimation and prediction of the leader's motion (paper Sect. III): the `DancerEstimator`.
+"""Estimation and prediction of the leader's motion (paper Sect. III): `EstimatorCore` and
+the `DancerEstimator` block that runs it.
 
-Pure-numpy core first, the Drake block last (a thin wrapper that calls the same core).
+The core composes these components, each in its own module, each stepped once per accepted
+sensor sample or estimator period:
 
-Single support (SSP):
-    an EKF on the discretised 3D-LIPM with swing foot, model (4), in the current support
-    foot's CoP frame. The CoP is the stance foot's measured position (low-passed). G_k =
-    A_d(p_s,k) with p_s the measured swing foot in the CoP frame, H = I: the pseudo-measured
-    state is (waist x, filtered xdot, waist y, filtered ydot, heading, filtered heading rate),
-    velocities from filtered differentiation of the measured positions (see below). Process noise from
-    `estimator.process_std` (paper Table I, degrees converted to radians), measurement noise
-    from `estimator.measurement_std`. The estimate is kept in W and expressed in the CoP frame
-    of the moment, so a change of support foot (a new CoP frame) re-initialises the filter
-    without any jump of the world-frame estimate; entering SSP from DSP initialises it from
-    the DSP estimate (again no jump) with the measurement covariance.
-Double support (DSP):
-    a low-pass of the measured pose that does not lag a pose moving at constant velocity:
-    with `velocity_method` "kalman" (default) the position of the constant-acceleration
-    Kalman filter below, otherwise a first-order low-pass (cut-off
-    `estimator.lowpass_cutoff_hz`) with the filtered velocity as feed-forward; velocities
-    from the filtered differentiation.
-Predictor (N steps of dt):
-    SSP: N applications of (4), the swing foot moving at its constant measured velocity, the
-    support foot (CoP) fixed (paper Sect. III-B). DSP: constant linear and angular velocity
-    of the measured pose. The output is the tracked frame p_h (d ahead of the waist with the
-    leader's heading), headings continuous. Option `predictor="phase_aware"` (not in the
-    paper): (4) only until the single support's expected end (learned rhythm), constant
-    velocity after, which removes the main error of (4) at T = 0.2-0.3 s (horizons that run
-    into the weight transfer, where (4) keeps diverging from the old stance foot).
+- `systems.gating.InnovationGate`: is a sample new and usable (outlier gate, heading resolved
+  by continuity)? And the predictor's lead while no sample comes (coasting).
+- `systems.differentiators`: the waist's velocity pseudo-measurements (`velocity_method`:
+  "kalman", a constant-acceleration Kalman filter per axis, no lag at constant acceleration;
+  "filtered", cascaded first-order low-passes at `velocity_cutoff_hz`; "polyfit", a causal
+  least-squares parabola) and `FootVelocity`, the feet's velocities (one differentiation, a
+  fast band for the phase detector and a smooth one for the predictor).
+- `systems.phase.PhaseDetector`: single or double support, and on which foot.
+- `systems.ekf.LipmEkf`: in single support, the EKF on model (4) in the support foot's CoP
+  frame. The CoP is the stance foot's measured position (low-passed); p_s the measured swing
+  foot in the CoP frame; the pseudo-measured state is (waist x, xdot, waist y, ydot, heading,
+  heading rate), velocities from the waist's differentiator. Process noise
+  `estimator.process_std` (paper Table I, degrees converted to radians), measurement noise
+  `estimator.measurement_std`. The estimate is kept in W and expressed in the CoP frame of the
+  moment, so a change of support foot (a new CoP frame) re-initialises the filter without a
+  jump of the world-frame estimate; entering single support from double support initialises it
+  from the double-support estimate (again no jump) with the measurement covariance. When the
+  EKF takes over is `estimator.ekf_from_reported_phase`.
+- Double support: a low-pass of the measured pose that does not lag a pose moving at constant
+  velocity: the Kalman differentiator's position ("kalman"), else a first-order low-pass
+  (`lowpass_cutoff_hz`) with the filtered velocity as feed-forward.
+- `systems.predictor`: N steps of dt. Single support: N applications of (4), the swing foot at
+  its constant measured velocity, the CoP fixed (Sect. III-B); double support: constant
+  linear and angular velocity. `predictor="phase_aware"` (not in the paper): (4) only until
+  the single support's expected end (learned rhythm), constant velocity after.
 
-Filtered differentiation of the waist (`estimator.velocity_method`):
-    "kalman" (default): a constant-acceleration Kalman filter per axis (white jerk
-    `pose_filter_jerk_std`, measurement noise `pose_filter_noise_std`): no lag at constant
-    acceleration. "filtered" (the former default): `WAIST_DIFF_ORDER` cascaded first-order
-    stages at `velocity_cutoff_hz`, ~36 ms of lag at 8 Hz, i.e. a velocity error of 0.07 m/s
-    at the leader's 2 m/s^2. "polyfit": a causal least-squares parabola (Savitzky-Golay)
-    through the last `velocity_window` samples. Measured (sim-velocity, seeds 1-5, closed
-    loop): "kalman" halves the settled RMS error of "filtered" and removes most of its
-    excursions above 1 cm; "polyfit" is unbiased too but its noise makes the almost greedy
-    MPC chatter (mean error 1.6 cm against 0.5 cm with the 0.5 mm noise of the tests then).
-    The swing foot's velocity (in (4)) comes from a second-order differentiation at
-    `velocity_cutoff_hz`; the phase detector has its own at `phase_cutoff_hz`.
-Latency (`estimator.compensate_latency`, default off, see its comment): the controller acts
-    controller.offset_s - sensor.offset_s (2 ms) after the sample; the predictions are made
-    for sample + that delay + j dt, the times the MPC's steps end (docs/INTERFACES.md states
-    t_k + j dt: the same with the compensation off). `run_core` keeps it off by default, so
-    that Table II measures the predictor at T = j dt after the sample.
+Times: prediction row j (0..N-1) is the state at `prediction_time[0]` + (j + 1) dt, where
+`prediction_time[0]` is the time the estimate refers to (the last accepted sample's time, or
+later while coasting on the EKF's time update) plus the lead (0 unless coasting more than a
+period or `compensate_latency`); the baseline's row j is at `prediction_time[1]` + (j + 1) dt,
+`prediction_time[1]` the last accepted sample's time.
 
 The CoM of the model is identified with the measured waist on the floor plane (what the
 robot's sensor sees; the paper's LRF measures the waist).
 
-All numeric state of the core is packed into one flat float vector (`EstimatorCore.state_vector`)
-so that the Drake block keeps it in discrete state (copies of a vector, no Python objects
-in the context). Between packings the core and its components step the state as Python
-floats (a few numbers each: plain float arithmetic costs a fraction of numpy calls on 2-6
-element arrays); only the EKF's 6x6 covariance is numpy, updated in place in the vector.
+All numeric state of the core is one flat float vector (`EstimatorCore.layout`, a
+`systems.state_vector.VectorLayout` over a Drake namedview) so that the Drake block keeps it in
+discrete state. Between packings the core and its components step it as Python floats (a few
+numbers each: plain float arithmetic costs a fraction of numpy calls on 2-6 element arrays);
+only the EKF's 6x6 covariance is numpy, updated in place in the vector.
 tests/test_estimator_equivalence.py checks this code against matrix-form references.
 """
 
 
 import dataclasses
-import functools
 import math
-import struct
-
 from typing import List
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from systems import lipm
+from systems.differentiators import (FilteredDifferentiator, FootVelocity, KalmanDifferentiator,
+                                     PolynomialDifferentiator, as_floats)
+from systems.ekf import LipmEkf
+from systems.gating import GATE_SIZE, InnovationGate
+from systems.lipm import TH, THD, XD, YD, DancerParams, X, Y, unwrap_near_float
+from systems.phase import DETECTOR_ORDER, LEFT, PhaseDetector
+from systems.predictor import constant_velocity_rows, single_support_rows
+from systems.state_vector import FloatWriter, VectorLayout
 
-from systems import faults, lipm
-from systems.lipm import TH, THD, XD, YD, DancerParams, X, Y
-from systems.phase import (LEFT, FilteredDifferentiator, KalmanDifferentiator, PhaseDetector, PolynomialDifferentiator,
-                           as_floats)
-
-# Stages of the waist's filtered differentiation (systems.phase.FilteredDifferentiator).
+# Stages of the waist's "filtered" differentiation and of the feet's (`FootVelocity`, the
+# phase detector's order).
 WAIST_DIFF_ORDER = 2
+FOOT_DIFF_ORDER = DETECTOR_ORDER
 PREDICTORS = ("paper", "phase_aware")
-# Model-based compensation of the differentiator's lag in the velocity pseudo-measurements.
-LAG_COMPENSATION = False
+VELOCITY_METHODS = ("filtered", "polyfit", "kalman")
 
 
 @dataclasses.dataclass
@@ -132,12 +124,7 @@ class EstimatorConfig:
     # off (withdrawn if it does not reach swing_speed_on_mps within 0.1 s). Agreement with the
     # truth on seeds 1-5 (sim-velocity, sensor noise): 0.962-0.968 against 0.925-0.930 with
     # speed alone, whose lift-off is ~4 samples late (the swing starts from rest, minimum
-    # jerk); landings unchanged. Model (4) still starts when the swing reaches swing speed
-    # (`PhaseDetector.swing_confirmed`), so the loop and Table II are bit for bit those of
-    # speed alone. Started at the reported lift-off, (4) made them worse (measured on the
-    # Done-when runs: sim-acceleration seed 0 RMS from 2 s 2.15 against 1.63 mm with a 15 mm
-    # excursion at 9.7 s; Table II heading at 0.1 s 0.252 against 0.243 deg, seed 0); likely
-    # its CoP at the stance foot's centre, wrong while the leader's CoP is still at the heel.
+    # jerk); landings unchanged. When model (4) starts is `ekf_from_reported_phase` (below).
     lift_off_from_rhythm: bool = True
     # Lift-off also when a foot at rest is farther than this from its settled (averaged)
     # position; 0 = off. 0.8 mm (4 x the foot noise) on seeds 1-5: 0.941 alone (lift-off ~3
@@ -148,31 +135,48 @@ class EstimatorConfig:
     # "phase_aware": (4) until the single support's expected end, then constant velocity
     # (an extension of this implementation, not the paper's).
     predictor: str = "paper"
-
-try:  # the LAPACK gufunc behind np.linalg.solve, without its per-call wrapper (same result)
-    from numpy.linalg import _umath_linalg
-
-    def _solve(a, b, out):
-        return _umath_linalg.solve(a, b, signature="dd->d", out=out)
-
-    _solve(np.eye(2), np.eye(2), np.empty((2, 2)))
-except Exception:  # pragma: no cover - another numpy layout
-
-    def _solve(a, b, out):
-        out[...] = np.linalg.solve(a, b)
-        return out
+    # When the EKF (model (4)) takes over from the double-support filter. false: once the
+    # swing foot reaches swing_speed_on_mps (`PhaseDetector.swing_confirmed`), the speed
+    # threshold's timing, so the loop and Table II are bit for bit those of speed alone
+    # whatever the lift-off detection; true: as soon as the detector reports single support
+    # (the estimated_phase port), i.e. at the lift-off from the rhythm or displacement.
+    # Measured with true: sim-acceleration seed 0 RMS error from 2 s 2.15 against 1.63 mm with
+    # a 15 mm excursion at 9.7 s; Table II heading at 0.1 s 0.252 against 0.243 deg (seed 0);
+    # likely its CoP at the stance foot's centre, wrong while the leader's CoP is still at the
+    # heel. The two are the same without an early lift-off (both lift-off options off).
+    ekf_from_reported_phase: bool = False
 
 
-def _unwrap_near(angle: float, reference: float) -> float:
-    """lipm.unwrap_near for two floats, without numpy (the same arithmetic: Python's float %
-    is numpy's np.mod)."""
-    return reference + (math.pi - (math.pi - (angle - reference)) % (2.0 * math.pi))
+@dataclasses.dataclass
+class EstimatorParams:
+    """What `DancerEstimator` and `EstimatorCore` take (diagrams/params.py `estimator_params`
+    builds it from a scenario).
 
+    Attributes:
+        dancer: the estimator's nominal model (Table III).
+        settings: the scenario's `estimator:` section.
+        period_s: the estimator's period, the predictor's step dt (controller.dt) [s].
+        N: predictor steps.
+        d: the tracked frame's distance ahead of the waist (controller.d) [m].
+        sensor_period_s: the sensor's sample period [s] (`run_core` ticks once per sample and
+            needs it equal to period_s).
+        sensor_offset_s: the sensor's sample offset in the period [s] (`run_core` ticks
+            settings.offset_s - sensor_offset_s after each sample, as the diagram does).
+        controller_delay_s: from the estimator's tick to the controller's,
+            controller.offset_s - estimator.offset_s [s] (`settings.compensate_latency`).
+        keep_baseline: also compute, in every phase, the constant-velocity prediction
+            (`baseline_states`, and the block's `baseline_states` port), for analysis.
+    """
 
-def dancer_params(config: "ScenarioConfig") -> DancerParams:
-    """The estimator's nominal model (config.dancer, Table III)."""
-    d = config.dancer
-    return DancerParams(m=d.m, m_s=d.m_s, I=d.I, z_c=d.z_c, g=d.g)
+    dancer: DancerParams
+    settings: EstimatorConfig
+    period_s: float
+    N: int
+    d: float
+    sensor_period_s: float
+    controller_delay_s: float
+    sensor_offset_s: float = 0.0
+    keep_baseline: bool = False
 
 
 def std_to_si(std6) -> np.ndarray:
@@ -183,340 +187,89 @@ def std_to_si(std6) -> np.ndarray:
     return s
 
 
-class _FloatWriter:
-    """`write(*values)` writes floats into a slice of a C-contiguous float64 array with
-    struct.pack_into on the array's buffer: a few times faster than numpy's conversion of a
-    Python list (`array[slice] = values`), with the same result. The count must match."""
-
-    def __init__(self, array: np.ndarray, sl: slice):
-        if not (array.dtype == np.float64 and array.flags.c_contiguous):
-            raise ValueError("need a C-contiguous float64 array")
-        self._array, self._start, self._count = array, sl.start, sl.stop - sl.start
-        self._bind()
-
-    def _bind(self) -> None:
-        self.write = functools.partial(struct.Struct(f"{self._count}d").pack_into,
-                                       memoryview(self._array).cast("B"), 8 * self._start)
-
-    def __getstate__(self):  # a memoryview cannot be pickled: bound again on loading
-        return {k: v for k, v in self.__dict__.items() if k != "write"}
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self._bind()
+def waist_differentiator(settings: EstimatorConfig):
+    """The waist's differentiator of `settings.velocity_method`."""
+    method = settings.velocity_method
+    if method == "polyfit":
+        return PolynomialDifferentiator(3, int(settings.velocity_window), 2)
+    if method == "kalman":
+        jerk = np.array(settings.pose_filter_jerk_std, dtype=float)
+        noise = np.array(settings.pose_filter_noise_std, dtype=float)
+        jerk[2], noise[2] = math.radians(jerk[2]), math.radians(noise[2])
+        return KalmanDifferentiator(3, jerk, noise)
+    if method == "filtered":
+        return FilteredDifferentiator(3, settings.velocity_cutoff_hz, WAIST_DIFF_ORDER)
+    raise ValueError(f"velocity_method must be one of {VELOCITY_METHODS}, got {method!r}")
 
 
-def _contiguous(P: np.ndarray) -> np.ndarray:
-    """P itself if it is a C-contiguous float64 array (what ndarray.dot(out=) needs), else a copy."""
-    return P if P.dtype == np.float64 and P.flags.c_contiguous else np.ascontiguousarray(P, dtype=float)
-
-
-# ---------------------------------------------------------------------------------------
-# Pure functions.
-
-
-class LipmEkf:
-    """EKF time and measurement updates on model (4), H = I. Buffers preallocated; x and P
-    are updated in place. `predict_floats` / `update_floats` are the same updates for a
-    state given as a list of floats (what `EstimatorCore` keeps) and P a C-contiguous float64
-    (6, 6) array, updated in place. Q and R are fixed at construction.
-
-    Args:
-        params: dancer model.
-        dt: period [s].
-        Q: (6, 6) process noise covariance (per step).
-        R: (6, 6) measurement noise covariance.
-    """
-
-    def __init__(self, params: DancerParams, dt: float, Q, R):
-        self.params = params
-        self.dt = float(dt)
-        self.Q = np.array(Q, dtype=float)
-        self.R = np.array(R, dtype=float)
-        self.A = np.empty((6, 6))
-        self.B = np.empty((6, 2))
-        self._I = np.eye(6)
-        self._tmp = np.empty((6, 6))
-        self.innovation = np.zeros(6)
-        self._write_innovation = _FloatWriter(self.innovation, slice(0, 6))
-        self.S = np.zeros((6, 6))
-        # Joseph form as one product: P <- W D W^T with W = [I - K, K] (stored transposed,
-        # Wt = [(I - K)^T; K^T], K^T = S^-1 P) and D = diag(P, R)
-        self._Wt = np.zeros((12, 6))
-        self._D = np.zeros((12, 12))
-        self._D[6:, 6:] = self.R
-        self._WD = np.empty((6, 12))
-        self._step = None  # lipm.AffineStep for self.dt, made on first use
-        self._write_A = None  # writes the heading rows of A (the others are A_d(0)'s)
-
-    def _affine_step(self) -> lipm.AffineStep:
-        step = self._step
-        if step is None or step.dt != self.dt:
-            step = self._step = lipm.affine_step(self.dt, self.params)
-            self.A[:] = step.A0
-            self._write_A = _FloatWriter(self.A, slice(6 * TH, 6 * THD + 6))
-        return step
-
-    def predict(self, x, P, p_s) -> None:
-        """x <- A_d(p_s) x + B_d(p_s) p_s; P <- A_d P A_d^T + Q (x in the CoP frame)."""
-        work = _contiguous(P)
-        x[:] = self.predict_floats(np.asarray(x, dtype=float).tolist(), work, float(p_s[0]), float(p_s[1]))
-        if work is not P:
-            P[:] = work
-
-    def predict_floats(self, x, P, x_s: float, y_s: float) -> tuple:
-        """`predict` for x a 6-sequence of floats and p_s = (x_s, y_s); returns the new x."""
-        step = self._affine_step()
-        # A_d(p_s): the entries of lipm.AffineStep.matrix_into, only the heading rows depend on p_s
-        a2, a3, a4 = step.a2, step.a3, step.a4
-        self._write_A.write(a2 * y_s, a3 * y_s, -a2 * x_s, -a3 * x_s, 1.0, step.dt,
-                            a4 * y_s, a2 * y_s, -a4 * x_s, -a2 * x_s, 0.0, 1.0)
-        A = self.A
-        A.dot(P, out=self._tmp)  # ndarray.dot: the same BLAS product as matmul, less overhead
-        self._tmp.dot(A.T, out=P)
-        P += self.Q
-        return step.advance(x, x_s, y_s)
-
-    def update(self, x, P, z) -> None:
-        """Measurement update with z = x + v, v ~ N(0, R) (Joseph form)."""
-        work = _contiguous(P)
-        x[:] = self.update_floats(np.asarray(x, dtype=float).tolist(), work, [float(v) for v in z])
-        if work is not P:
-            P[:] = work
-
-    def update_floats(self, x, P, z) -> list:
-        """`update` for x and z 6-sequences of floats; returns the new x."""
-        self._write_innovation.write(*[zi - xi for zi, xi in zip(z, x)])
-        np.add(P, self.R, out=self.S)
-        Wt = self._Wt
-        Kt = _solve(self.S, P, Wt[6:])  # K^T = S^-1 P (P and S symmetric)
-        np.subtract(self._I, Kt, out=Wt[:6])
-        dx = self.innovation.dot(Kt).tolist()  # K innovation
-        self._D[:6, :6] = P
-        Wt.T.dot(self._D, out=self._WD)
-        self._WD.dot(Wt, out=P)  # (I - K) P (I - K)^T + K R K^T
-        return [xi + di for xi, di in zip(x, dx)]
-
-
-def predict_single_support(x_cop, cop_xy, swing_cop, swing_velocity, dt, n, params, out_world,
-                           A=None, B=None):
-    """SSP predictor: n steps of (4), swing foot at constant velocity (Sect. III-B).
-
-    Step j (0-based) holds the swing foot at p_s + v_s j dt over [t + j dt, t + (j+1) dt].
-
-    Args:
-        x_cop: (6,) current state in the CoP frame.
-        cop_xy: (2,) CoP in W.
-        swing_cop: (2,) swing foot now, CoP frame.
-        swing_velocity: (2,) swing-foot velocity.
-        dt, n: step and number of steps.
-        params: model.
-        out_world: (>=n, 6) written with the predicted states in W.
-        A, B: optional preallocated (6,6), (6,2) buffers.
-    """
-    # (4) as its affine pieces in p_s (lipm.AffineStep), stepped in float arithmetic; A, B
-    # are kept in the signature for callers that pass buffers.
-    rows = []
-    single_support_rows(lipm.affine_step(dt, params), [float(v) for v in x_cop], float(swing_cop[0]),
-                        float(swing_cop[1]), float(swing_velocity[0]), float(swing_velocity[1]), n,
-                        float(cop_xy[0]), float(cop_xy[1]), rows, [], 0.0)
-    if n:
-        out_world[:n] = np.reshape(rows, (n, 6))
-    return out_world
-
-
-def predict_constant_velocity(pose, velocity, dt, n, out_world):
-    """DSP predictor (and the constant-velocity baseline): pose + velocity * j dt, j = 1..n,
-    written as model states (x, xdot, y, ydot, theta, thetadot) in W into out_world (n, 6)."""
-    rows = []
-    constant_velocity_rows([float(v) for v in pose[:3]], [float(v) for v in velocity[:3]], dt, n, rows, [], 0.0)
-    if n:
-        out_world[:n] = np.reshape(rows, (n, 6))
-    return out_world
-
-
-def states_to_targets(states_world, d, out):
-    """Tracked frames p_h (n, 3) of model states in W (CoM taken as the waist)."""
-    th = states_world[:, TH]
-    out[:, 0] = states_world[:, X] + d * np.cos(th)
-    out[:, 1] = states_world[:, Y] + d * np.sin(th)
-    out[:, 2] = th
-    return out
-
-
-# Float-arithmetic forms of the predictors (a state is 6 floats; n states are a flat list of
-# 6 n, their tracked frames one of 3 n): a rollout of 6 numbers per step costs less in Python
-# floats than in numpy calls.
-
-
-def single_support_rows(step, x_cop, x_s, y_s, v_x, v_y, n, cop_x, cop_y, rows, targets, d) -> None:
-    """`predict_single_support` on floats: appends the n predicted states in W to `rows` and
-    their tracked frames (`states_to_targets`) to `targets`.
-
-    Args:
-        step: `lipm.affine_step(dt, params)`, model (4) for the step dt.
-        x_cop: the current state (6 floats), CoP frame.
-        x_s, y_s, v_x, v_y: the swing foot now (CoP frame) and its velocity.
-        n: steps.
-        cop_x, cop_y: the CoP in W.
-        rows, targets: lists extended with 6 n and 3 n floats.
-        d: the tracked frame's distance ahead of the waist.
-    """
-    # lipm.AffineStep.advance written out (the same arithmetic, without a call per step)
-    c, cs, sc, a2, a3, a4, b1, b2, dt = step.c, step.cs, step.sc, step.a2, step.a3, step.a4, step.b1, step.b2, step.dt
-    cos, sin = math.cos, math.sin
-    x0, x1, x2, x3, x4, x5 = x_cop
-    for j in range(n):
-        xs = x_s + v_x * j * dt
-        ys = y_s + v_y * j * dt
-        x0, x1, x2, x3, x4, x5 = (c * x0 + cs * x1 + b1 * xs,
-                                  sc * x0 + c * x1 + b2 * xs,
-                                  c * x2 + cs * x3 + b1 * ys,
-                                  sc * x2 + c * x3 + b2 * ys,
-                                  ys * (a2 * x0 + a3 * x1) - xs * (a2 * x2 + a3 * x3) + x4 + dt * x5,
-                                  ys * (a4 * x0 + a2 * x1) - xs * (a4 * x2 + a2 * x3) + x5)
-        wx, wy = x0 + cop_x, x2 + cop_y
-        rows += (wx, x1, wy, x3, x4, x5)
-        targets += (wx + d * cos(x4), wy + d * sin(x4), x4)
-
-
-def constant_velocity_rows(pose, velocity, dt, n, rows, targets, d) -> None:
-    """`predict_constant_velocity` on floats: appends the n states (pose + velocity j dt,
-    j = 1..n, 6 floats each) to `rows` and their tracked frames to `targets`."""
-    p0, p1, p2 = pose
-    v0, v1, v2 = velocity
-    cos, sin = math.cos, math.sin
-    for j in range(1, n + 1):
-        h = j * dt
-        x, y, th = p0 + v0 * h, p1 + v1 * h, p2 + v2 * h
-        rows += (x, v0, y, v1, th, v2)
-        targets += (x + d * cos(th), y + d * sin(th), th)
-
-
-# ---------------------------------------------------------------------------------------
-# The stateful core.
-
-
-class _Layout:
-    """Named slices of one flat state vector."""
-
-    def __init__(self, fields):
-        self.slices = {}
-        i = 0
-        for name, size in fields:
-            self.slices[name] = slice(i, i + size)
-            i += size
-        self.size = i
-
-    def span(self, first: str, last: str) -> slice:
-        """The slice from field `first` to field `last` (both included; contiguous)."""
-        return slice(self.slices[first].start, self.slices[last].stop)
+# Outputs, in the order of the state vector's last groups (each one a port of the block).
+OUTPUTS = ("predicted_target", "current_target", "estimated_state", "estimated_phase", "prediction_time",
+           "predicted_states", "baseline_states")
 
 
 class EstimatorCore:
     """The estimator and predictor of Sect. III, stepped once per estimator period.
 
     Args:
-        config: the scenario (dancer, estimator, controller.N/dt/d are used).
-        N: predictor steps (default config.controller.N).
-        keep_baseline: also compute, in every phase, the constant-velocity prediction
-            (`baseline_states`), for analysis.
-        predictor: "paper" (default; Sect. III-B: N steps of (4), the dancer assumed to stay
-            in single support) or "phase_aware" ((4) until the end of the single support
-            expected from the learned rhythm, `PhaseDetector.ss_remaining`, then constant
-            velocity through the weight transfer). Default: `config.estimator.predictor` if
-            the config has that key, else "paper".
-        lag_compensation: add the model's acceleration times the differentiator's lag to the
-            velocity pseudo-measurements (default `LAG_COMPENSATION`, off).
+        params: `EstimatorParams`.
 
     After `step`, read `predicted_target` (N, 3), `current_target` (3,), `estimated_state`
-    (6,) in W, `estimated_phase` (2,), `predicted_states` (N, 6) in W, `initialised`.
-    Predictions are made from the latest sample (estimator.offset_s before the tick).
+    (6,) in W, `estimated_phase` (2,), `predicted_states` (N, 6) in W, `prediction_time` (2,),
+    `baseline_states` (N, 6, with keep_baseline), `initialised`.
 
     The numeric state is kept in lists of Python floats (`_flags`, `_x`, `_cop`, ...,
-    `_outputs`; systems/faults.py reads and writes `_gate` too), the components keep theirs
-    likewise: arithmetic on a few numbers costs less than numpy calls. `state_vector` packs
-    them into the flat vector (P, 6x6, is updated in place in it); `flags`, `x`, `cop`, the
-    outputs above, ... are array copies of them.
+    `_outputs`), the components keep theirs likewise: arithmetic on a few numbers costs less
+    than numpy calls. `state_vector` packs them into the flat vector of `layout` (P, 6x6, is
+    updated in place in it); `x`, `cop`, the outputs above, ... are array copies of them.
     """
 
-    def __init__(self, config: "ScenarioConfig", N: int | None = None, keep_baseline: bool = False,
-                 predictor: str | None = None, lag_compensation: bool | None = None,
-                 compensate_latency: bool | None = None):
-        est = config.estimator
-        self.predictor = predictor or getattr(est, "predictor", "paper")
-        if self.predictor not in PREDICTORS:
-            raise ValueError(f"predictor must be one of {PREDICTORS}, got {self.predictor!r}")
-        self.params = dancer_params(config)
-        self.dt = float(config.controller.dt)
-        self.N = int(config.controller.N if N is None else N)
-        self.d = float(config.controller.d)
+    def __init__(self, params: EstimatorParams):
+        est = params.settings
+        if est.predictor not in PREDICTORS:
+            raise ValueError(f"predictor must be one of {PREDICTORS}, got {est.predictor!r}")
+        self.settings = est
+        self.predictor = est.predictor
+        self.ekf_from_reported_phase = bool(est.ekf_from_reported_phase)
+        self.params = params.dancer
+        self.dt = float(params.period_s)
+        self.N = n = int(params.N)
+        self.d = float(params.d)
         self.lowpass_cutoff_hz = float(est.lowpass_cutoff_hz)
         # the CoP's low-pass gain per period
         self._cop_gain = 1.0 - math.exp(-2.0 * math.pi * self.lowpass_cutoff_hz * self.dt)
         Q = np.diag(std_to_si(est.process_std) ** 2)
         self.R = np.diag(std_to_si(est.measurement_std) ** 2)
-        self._r_xy = float(self.R[0, 0])  # the position gate's measurement variance (systems/faults.py)
         self.ekf = LipmEkf(self.params, self.dt, Q, self.R)
         self._step_model = lipm.affine_step(self.dt, self.params)
         self.phase = PhaseDetector.from_config(est, LEFT)
-        # The swing foot's velocity for the predictor: a smoother differentiation than the
-        # detector's (which is fast, for early phase changes; its noise would enter (4)).
-        self.feet_diff = FilteredDifferentiator(4, est.velocity_cutoff_hz, WAIST_DIFF_ORDER)
-        self.velocity_method = getattr(est, "velocity_method", "filtered")
-        if self.velocity_method == "polyfit":
-            self.waist_diff = PolynomialDifferentiator(3, int(est.velocity_window), 2)
-        elif self.velocity_method == "kalman":
-            jerk = np.array(est.pose_filter_jerk_std, dtype=float)
-            noise = np.array(est.pose_filter_noise_std, dtype=float)
-            jerk[2], noise[2] = math.radians(jerk[2]), math.radians(noise[2])
-            self.waist_diff = KalmanDifferentiator(3, jerk, noise)
-        else:
-            self.waist_diff = FilteredDifferentiator(3, est.velocity_cutoff_hz, WAIST_DIFF_ORDER)
-        # Latency compensation: the controller acts (controller.offset_s - estimator.offset_s)
-        # after this block's tick, and its step j ends j dt after that; predict to those times.
-        if compensate_latency is None:
-            compensate_latency = getattr(est, "compensate_latency", False)
-        self.compensate_latency = bool(compensate_latency)
-        self._controller_delay = float(config.controller.offset_s - est.offset_s)
+        self.foot_velocity = FootVelocity(est.phase_cutoff_hz, est.velocity_cutoff_hz, FOOT_DIFF_ORDER)
+        self.velocity_method = est.velocity_method
+        self.waist_diff = waist_differentiator(est)
+        self.compensate_latency = bool(est.compensate_latency)
+        self.gate = InnovationGate(float(self.R[0, 0]), self.dt, params.controller_delay_s, self.compensate_latency)
         self.lead_s = 0.0
-        self.keep_baseline = keep_baseline
-        self.lag_compensation = LAG_COMPENSATION if lag_compensation is None else bool(lag_compensation)
-        h = config.sensor.period_s
-        a_lp = math.exp(-2.0 * math.pi * est.velocity_cutoff_hz * h)
-        if self.velocity_method in ("polyfit", "kalman"):
-            self.velocity_lag_s = 0.0  # exact for constant acceleration
-        else:
-            self.velocity_lag_s = WAIST_DIFF_ORDER * a_lp / (1.0 - a_lp) * h + 0.5 * h  # discrete lag
-        n = self.N
-        self._phase_size = self.phase.state_size
-        self._wdiff_size = self.waist_diff.state_size
-        self.layout = _Layout([
-            ("flags", 6),  # initialised, ekf_active, ekf_support, last_sample_t, spare, spare
+        self.keep_baseline = bool(params.keep_baseline)
+        self.layout = VectorLayout("EstimatorState", [
+            ("initialised", 1), ("ekf_active", 1), ("ekf_support", 1),
             ("x", 6), ("P", 36), ("cop", 2), ("cop_prev", 2), ("swing_prev", 2),
             ("ds_pose", 3), ("waist", 3), ("feet", 4),
-            ("phase_det", self._phase_size), ("waist_diff", self._wdiff_size),
-            ("feet_diff", self.feet_diff.state_size),
-            ("predicted_target", 3 * n), ("current_target", 3), ("estimated_state", 6),
-            ("estimated_phase", 2), ("gate", faults.GATE_SIZE),  # gate: systems/faults.py
+            ("phase", self.phase.state_size), ("waist_diff", self.waist_diff.state_size),
+            ("foot_velocity", self.foot_velocity.state_size), ("gate", GATE_SIZE),
+            ("predicted_target", 3 * n), ("current_target", 3), ("estimated_state", 6), ("estimated_phase", 2),
+            ("prediction_time", 2), ("predicted_states", 6 * n), ("baseline_states", 6 * n if self.keep_baseline else 0),
         ])
-        self._s = np.zeros(self.layout.size)
+        self._s = self.layout.zeros()
         L = self.layout.slices
         self.P = self._s[L["P"]].reshape(6, 6)
-        # what one write each fills (see _saved_state and step)
+        # what one write each fills (see packed_state)
         self._feet_span = self.layout.span("cop", "feet")
-        self._write_head = _FloatWriter(self._s, self.layout.span("flags", "x"))
-        self._write_feet = _FloatWriter(self._s, self._feet_span)
-        self._outputs_span = self.layout.span("predicted_target", "estimated_phase")
-        self._write_rest = _FloatWriter(self._s, self.layout.span("phase_det", "gate"))  # components to gate
-        self._predicted_rows = [0.0] * (6 * n)  # predicted_states, made an array when read
-        self.baseline_states = np.zeros((n, 6))
-        self.baseline_targets = np.zeros((n, 3))
-        self._write_baseline = _FloatWriter(self.baseline_states, slice(0, 6 * n))
-        self._write_baseline_targets = _FloatWriter(self.baseline_targets, slice(0, 3 * n))
+        self._write_head = FloatWriter(self._s, self.layout.span("initialised", "x"))
+        self._write_feet = FloatWriter(self._s, self._feet_span)
+        self._outputs_span = self.layout.span(OUTPUTS[0], OUTPUTS[-1])
+        self._write_rest = FloatWriter(self._s, self.layout.span("phase", OUTPUTS[-1]))  # components, outputs
         self._A = np.empty((6, 6))
         self._B = np.empty((6, 2))
-        self._version = 0  # bumped by step, reset and load_state_vector (DancerEstimator's sync)
+        self._version = 0
         self.reset()
 
     # -- state vector ---------------------------------------------------------------------
@@ -525,17 +278,24 @@ class EstimatorCore:
     def state_size(self) -> int:
         return self.layout.size
 
+    @property
+    def version(self) -> int:
+        """Bumped by `step`, `reset` and `load_state_vector`: a block that packed the state at
+        version v and finds the core still at v knows the core holds what it packed."""
+        return self._version
+
     def state_vector(self) -> np.ndarray:
         """A copy of the full numeric state (components saved into it first)."""
-        return self._saved_state().copy()
+        return self.packed_state().copy()
 
-    def _saved_state(self) -> np.ndarray:
-        """The state vector itself (not a copy), the float state packed into it first."""
+    def packed_state(self) -> np.ndarray:
+        """The state vector itself (not a copy: read it, do not keep or modify it), the float
+        state packed into it first."""
         self._write_head.write(*self._flags, *self._x)
         self._write_feet.write(*self._cop, *self._cop_prev, *self._swing_prev, *self._ds_pose, *self._waist,
                                *self._feet)
         self._write_rest.write(*self.phase.state_values(), *self.waist_diff.state_values(),
-                               *self.feet_diff.state_values(), *self._outputs, *self._gate)
+                               *self.foot_velocity.state_values(), *self.gate.state_values(), *self._outputs)
         return self._s
 
     def load_state_vector(self, v) -> None:
@@ -543,20 +303,20 @@ class EstimatorCore:
         self._s[:] = v
         L = self.layout.slices
         head = self._s[:L["P"].start].tolist()
-        self._flags, self._x = head[:6], head[6:12]
+        self._flags, self._x = head[:3], head[3:9]
         rest = self._s[self._feet_span].tolist()
         self._cop, self._cop_prev, self._swing_prev = rest[0:2], rest[2:4], rest[4:6]
         self._ds_pose, self._waist, self._feet = rest[6:9], rest[9:12], rest[12:16]
-        self._gate = self._s[L["gate"]].tolist()
+        self.gate.load(self._s[L["gate"]])
         self._outputs = self._s[self._outputs_span].tolist()
-        self.phase.load(self._s[L["phase_det"]])
-        self.feet_diff.load(self._s[L["feet_diff"]])
+        self.phase.load(self._s[L["phase"]])
+        self.foot_velocity.load(self._s[L["foot_velocity"]])
         self.waist_diff.load(self._s[L["waist_diff"]])
 
     def reset(self) -> None:
         self._version += 1
         self._s.fill(0.0)
-        self._flags = [0.0, 0.0, 0.0, -math.inf, 0.0, 0.0]
+        self._flags = [0.0, 0.0, 0.0]  # initialised, ekf_active, ekf_support
         self._x = [0.0] * 6  # estimate in W
         self._cop = [0.0, 0.0]
         self._cop_prev = [0.0, 0.0]
@@ -564,44 +324,60 @@ class EstimatorCore:
         self._ds_pose = [0.0] * 3
         self._waist = [0.0] * 3  # last measured waist (heading unwrapped)
         self._feet = [0.0] * 4
-        self._gate = [-math.inf, 0.0, 0.0, 0.0]  # outlier gate and coasting (systems/faults.py)
+        self.gate.reset()
         self.phase.reset()
         self.waist_diff.reset()
-        self.feet_diff.reset()
-        self._predicted_rows = [0.0] * (6 * self.N)
-        self._outputs = [0.0] * (3 * self.N + 9) + [1.0, float(LEFT)]  # see step
-        self._saved_state()
+        self.foot_velocity.reset()
+        n = self.N
+        # the outputs (OUTPUTS' order): no prediction yet, double support on the left foot
+        self._outputs = ([0.0] * (3 * n + 9) + [1.0, float(LEFT)] + [math.nan, math.nan]
+                         + [0.0] * (6 * n * (2 if self.keep_baseline else 1)))
+        self.packed_state()
 
-    # -- the float state as arrays (copies) -------------------------------------------------
+    # -- outputs and state as arrays (copies) ----------------------------------------------
+
+    def _output(self, name: str) -> list:
+        L, start = self.layout.slices, self._outputs_span.start
+        sl = L[name]
+        return self._outputs[sl.start - start:sl.stop - start]
 
     @property
     def predicted_states(self) -> np.ndarray:
         """(N, 6) the predicted model states in W (a copy)."""
-        return np.reshape(self._predicted_rows, (self.N, 6))
+        return np.reshape(self._output("predicted_states"), (self.N, 6))
+
+    @property
+    def baseline_states(self) -> np.ndarray:
+        """(N, 6) the constant-velocity baseline in W (a copy; zeros without keep_baseline)."""
+        if not self.keep_baseline:
+            return np.zeros((self.N, 6))
+        return np.reshape(self._output("baseline_states"), (self.N, 6))
 
     @property
     def predicted_target(self) -> np.ndarray:
         """(N, 3) the predicted tracked frames p_h in W (a copy)."""
-        return np.reshape(self._outputs[:3 * self.N], (self.N, 3))
+        return np.reshape(self._output("predicted_target"), (self.N, 3))
 
     @property
     def current_target(self) -> np.ndarray:
         """(3,) the tracked frame p_h of the estimate (a copy)."""
-        return np.array(self._outputs[3 * self.N:3 * self.N + 3])
+        return np.array(self._output("current_target"))
 
     @property
     def estimated_state(self) -> np.ndarray:
         """(6,) the estimate in W (a copy)."""
-        return np.array(self._outputs[3 * self.N + 3:3 * self.N + 9])
+        return np.array(self._output("estimated_state"))
 
     @property
     def estimated_phase(self) -> np.ndarray:
         """(2,) [double support 0/1, support foot] (a copy)."""
-        return np.array(self._outputs[3 * self.N + 9:])
+        return np.array(self._output("estimated_phase"))
 
     @property
-    def flags(self) -> np.ndarray:
-        return np.array(self._flags)
+    def prediction_time(self) -> np.ndarray:
+        """(2,) [t_p, t_b]: predicted row j is at t_p + (j + 1) dt, baseline row j at
+        t_b + (j + 1) dt (see the module docstring); nan before the first sample."""
+        return np.array(self._output("prediction_time"))
 
     @property
     def x(self) -> np.ndarray:
@@ -633,12 +409,6 @@ class EstimatorCore:
         return np.array(self._feet)
 
     @property
-    def gate(self) -> np.ndarray:
-        return np.array(self._gate)
-
-    # -- flags ----------------------------------------------------------------------------
-
-    @property
     def initialised(self) -> bool:
         return self._flags[0] > 0.5
 
@@ -649,11 +419,6 @@ class EstimatorCore:
     @property
     def ekf_support(self) -> int:
         return int(round(self._flags[2]))
-
-    @property
-    def foot_velocity(self) -> np.ndarray:
-        """(4,) the feet's velocities the predictor uses (vlx, vly, vrx, vry)."""
-        return self.feet_diff.value
 
     @property
     def double_support(self) -> bool:
@@ -678,14 +443,16 @@ class EstimatorCore:
         flags = self._flags
         # new, valid and accepted by the outlier gate (heading re-resolved by continuity)
         status, feet = as_floats(status), as_floats(feet)
-        new, waist_pose = faults.gate_sample(self, status, as_floats(waist_pose), feet)
+        gate = self.gate
+        new, waist_pose = gate.accept(status, as_floats(waist_pose), feet,
+                                      self._waist if flags[0] > 0.5 else None, self.waist_diff.value_list,
+                                      self._feet)
         if new:
-            ts = flags[3] = float(status[1])
-            self._ingest(ts, waist_pose, feet)
+            self._ingest(gate.accepted_t, waist_pose, feet)
         if not flags[0] > 0.5:
             return
         det = self.phase
-        single_support = not det.double_support and det.swing_confirmed  # (4) once the swing is confirmed
+        single_support = not det.double_support and (self.ekf_from_reported_phase or det.swing_confirmed)
         if single_support:
             x = self._single_support_update(new)
         else:
@@ -693,15 +460,17 @@ class EstimatorCore:
             ds, v = self._ds_pose, self.waist_diff.value_list
             x = [ds[0], v[0], ds[1], v[1], ds[2], v[2]]
         self._x = x
-        faults.coasting_lead(self, t, new)  # coast on the prediction without a sample
-        out = self._predict(single_support)  # the outputs, in the layout's order: predicted_target,
+        lead = self.lead_s = gate.coasting_lead(t, new, flags[1] > 0.5)  # coast without a sample
+        rows, out = self._predict(single_support)  # the outputs, in OUTPUTS' order: predicted_target,
         th = x[TH]
         out += (x[X] + self.d * math.cos(th), x[Y] + self.d * math.sin(th), th)  # current_target,
         out += x  # estimated_state,
-        out += (float(det.double_support), float(det.support))  # estimated_phase
+        out += (float(det.double_support), float(det.support))  # estimated_phase,
+        out += (gate.estimate_t + lead, gate.accepted_t)  # prediction_time,
+        out += rows  # predicted_states,
+        if self.keep_baseline:  # baseline_states
+            constant_velocity_rows(self._ds_pose, self.waist_diff.value_list, self.dt, self.N, out, [], self.d)
         self._outputs = out
-        if self.keep_baseline:
-            self._baseline()
 
     def _single_support_update(self, new: bool) -> list:
         """The EKF in single support (entered, or time and measurement updates); returns the
@@ -741,18 +510,8 @@ class EstimatorCore:
                 # measurement update in the CoP frame of now
                 w, v = self._waist, self.waist_diff.value_list
                 cx, cy = cop
-                z = [w[0] - cx, v[0], w[1] - cy, v[1], _unwrap_near(w[2], x4), v[2]]
+                z = [w[0] - cx, v[0], w[1] - cy, v[1], unwrap_near_float(w[2], x4), v[2]]
                 xc = [x0 - cx, x1, x2 - cy, x3, x4, x5]
-                if self.lag_compensation:
-                    # the filtered derivative lags a signal of acceleration a by
-                    # lag = order a_lp / (1 - a_lp) h + h / 2: add lag * a, a from model (2).
-                    # Off by default: with the CoP at the foot's centre the model's
-                    # acceleration is biased (the leader's CoP rolls) and this hurt.
-                    xdot = lipm.continuous_dynamics(np.array(xc), np.array([swing[0] - cx, swing[1] - cy]),
-                                                    self.params)
-                    z[XD] += self.velocity_lag_s * xdot[XD]
-                    z[YD] += self.velocity_lag_s * xdot[YD]
-                    z[THD] += self.velocity_lag_s * xdot[THD]
                 x0, x1, x2, x3, x4, x5 = self.ekf.update_floats(xc, self.P, z)
                 x0 += cx
                 x2 += cy
@@ -763,14 +522,15 @@ class EstimatorCore:
 
     def _ingest(self, ts, waist_pose, feet):
         if self._flags[0] > 0.5:
-            heading = _unwrap_near(waist_pose[2], self._waist[2])
+            heading = unwrap_near_float(waist_pose[2], self._waist[2])
         else:
             heading = waist_pose[2]
         self._waist = waist = [waist_pose[0], waist_pose[1], heading]
         self._feet = feet = feet[:4]
-        self.phase.update(ts, feet)
-        self.feet_diff.push(ts, feet)
-        prev_t = self.waist_diff._t
+        fv = self.foot_velocity
+        fv.push(ts, feet)
+        self.phase.update(ts, feet, fv.phase_list)
+        prev_t = self.waist_diff.last_time
         v = self.waist_diff.push(ts, waist)
         if not self._flags[0] > 0.5:
             self._ds_pose = waist[:]
@@ -789,8 +549,8 @@ class EstimatorCore:
             pred = ds[k] + v[k] * h
             ds[k] = pred + a * (waist[k] - pred)
 
-    def _predict(self, single_support: bool) -> list:
-        """Sets `predicted_states`; returns the predicted targets (a flat list of 3 N)."""
+    def _predict(self, single_support: bool):
+        """(rows, targets): the predicted states (a flat list of 6 N) and tracked frames (3 N)."""
         det = self.phase
         n = self.N
         lead = self.lead_s
@@ -804,7 +564,7 @@ class EstimatorCore:
             x = self._x
             xc = [x[0] - cx, x[1], x[2] - cy, x[3], x[4], x[5]]
             i = 2 * det.swing
-            vx, vy = self.feet_diff.value_list[i:i + 2]
+            vx, vy = self.foot_velocity.predictor_list[i:i + 2]
             sx, sy = self._swing_prev[0] - cx, self._swing_prev[1] - cy
             if lead > 0.0:
                 # (4) over the latency first, the swing foot held where it is measured
@@ -824,39 +584,34 @@ class EstimatorCore:
                 last = rows[-6:] if n_ss > 0 else x
                 constant_velocity_rows((last[X], last[Y], last[TH]), (last[XD], last[YD], last[THD]), self.dt,
                                        n - n_ss, rows, targets, self.d)
-        self._predicted_rows = rows
-        return targets
-
-    def _baseline(self):
-        """Constant-velocity baseline in every phase: the DSP predictor (low-passed measured
-        pose, filtered velocity), whatever the phase."""
-        rows, targets = [], []
-        constant_velocity_rows(self._ds_pose, self.waist_diff.value_list, self.dt, self.N, rows, targets, self.d)
-        self._write_baseline.write(*rows)
-        self._write_baseline_targets.write(*targets)
+        return rows, targets
 
 
-def run_core(config: "ScenarioConfig", t, waist, feet, valid=None, N=None, keep_baseline=True, predictor=None,
-             compensate_latency=False):
+def run_core(params: EstimatorParams, t, waist, feet, valid=None, keep_baseline=True, compensate_latency=False):
     """Runs an EstimatorCore over a sampled measurement stream, one tick per sample.
 
-    The estimator ticks at controller.dt; this helper assumes the sensor period equals it
+    The estimator ticks at params.period_s; this helper needs the sensor period equal to it
     (the sim scenarios) and ticks once per sample, which is what the diagram does with the
-    estimator's offset after the sensor's (the ticks are at t + estimator.offset_s -
-    sensor.offset_s).
+    estimator's offset after the sensor's (the ticks are at t + settings.offset_s -
+    sensor_offset_s).
 
-    compensate_latency: False (default) predicts to t + j dt, the predictor's own accuracy
-    (Table II); None takes `estimator.compensate_latency` (what the diagram does: t + the
-    sample-to-command delay + j dt).
+    compensate_latency: False (default) predicts to t + (j + 1) dt, the predictor's own
+    accuracy (Table II); None takes `settings.compensate_latency` (what the diagram does: t +
+    the sample-to-command delay + (j + 1) dt).
 
     Returns:
         dict of arrays over the M samples: `predicted_states` (M, N, 6), `predicted_target`
         (M, N, 3), `baseline_states` (M, N, 6), `estimated_state` (M, 6), `double_support`
-        (M,), `support` (M,), `current_target` (M, 3).
+        (M,), `support` (M,), `current_target` (M, 3), `prediction_time` (M, 2).
     """
-    core = EstimatorCore(config, N=N, keep_baseline=keep_baseline, predictor=predictor,
-                         compensate_latency=compensate_latency)
-    tick_offset = (config.estimator.offset_s - config.sensor.offset_s) % config.controller.dt
+    if abs(params.sensor_period_s - params.period_s) > 1e-12:
+        raise ValueError(f"run_core ticks once per sample: needs sensor_period_s == period_s, got "
+                         f"{params.sensor_period_s} and {params.period_s}")
+    settings = params.settings
+    if compensate_latency is not None:
+        settings = dataclasses.replace(settings, compensate_latency=bool(compensate_latency))
+    core = EstimatorCore(dataclasses.replace(params, settings=settings, keep_baseline=bool(keep_baseline)))
+    tick_offset = (settings.offset_s - params.sensor_offset_s) % params.period_s
     M = len(t)
     n = core.N
     out = dict(
@@ -865,6 +620,7 @@ def run_core(config: "ScenarioConfig", t, waist, feet, valid=None, N=None, keep_
         baseline_states=np.zeros((M, n, 6)),
         estimated_state=np.zeros((M, 6)),
         current_target=np.zeros((M, 3)),
+        prediction_time=np.zeros((M, 2)),
         double_support=np.zeros(M, dtype=bool),
         support=np.zeros(M, dtype=int),
     )
@@ -878,6 +634,7 @@ def run_core(config: "ScenarioConfig", t, waist, feet, valid=None, N=None, keep_
         out["baseline_states"][k] = core.baseline_states
         out["estimated_state"][k] = core.estimated_state
         out["current_target"][k] = core.current_target
+        out["prediction_time"][k] = core.prediction_time
         out["double_support"][k] = core.double_support
         out["support"][k] = core.support
     return out
@@ -888,19 +645,24 @@ def run_core(config: "ScenarioConfig", t, waist, feet, valid=None, N=None, keep_
 
 
 class DancerEstimator(LeafSystem):
-    """Drake wrapper of `EstimatorCore` (ports of docs/INTERFACES.md).
+    """The Drake block of `EstimatorCore`.
 
     Inputs: `measured_waist_pose` 3, `measured_feet` 4, `measurement_status` 2.
     Outputs: `predicted_target` 3N, `current_target` 3, `estimated_state` 6,
-    `estimated_phase` 2. Periodic discrete update at controller.dt, offset estimator.offset_s;
-    the core's whole numeric state is the block's discrete state, in groups: one per output
-    (each output is a state output port) and the rest (`state_vector(context)` joins them).
+    `estimated_phase` 2, `prediction_time` 2 ([t_p, t_b], see the module docstring),
+    `predicted_states` 6N (the N predicted model states (x, xdot, y, ydot, theta, thetadot) in
+    W, row-major (N, 6), row j at t_p + (j + 1) dt) and, with params.keep_baseline,
+    `baseline_states` 6N (the constant-velocity baseline, same layout, row j at
+    t_b + (j + 1) dt). Periodic discrete update at params.period_s, offset
+    settings.offset_s. The core's whole numeric state is the block's discrete state, in
+    groups: one per output (each output is a state output port) and the rest
+    (`state_vector(context)` joins them).
     """
 
-    def __init__(self, config: "ScenarioConfig"):
+    def __init__(self, params: EstimatorParams):
         super().__init__()
         self.set_name("DancerEstimator")
-        self._core = EstimatorCore(config)
+        self._core = EstimatorCore(params)
         self._N = self._core.N
         self._waist_in = self.DeclareVectorInputPort("measured_waist_pose", 3)
         self._feet_in = self.DeclareVectorInputPort("measured_feet", 4)
@@ -910,19 +672,18 @@ class DancerEstimator(LeafSystem):
         self._synced = []
         # The core's flat state vector cut into discrete state groups: one per output (read
         # out by a state output port: no Python callback per evaluation) and the rest before
-        # and after them (the output fields are contiguous in the core's layout).
+        # them (the outputs are the layout's last groups, contiguous).
         L = self._core.layout.slices
-        names = ("predicted_target", "current_target", "estimated_state", "estimated_phase")
-        size = self._core.layout.size
-        cuts = [0] + [L[name].start for name in names] + [L[names[-1]].stop, size]
+        names = [name for name in OUTPUTS if L[name].stop > L[name].start]
+        cuts = [0] + [L[name].start for name in names] + [L[names[-1]].stop]
         self._cuts = [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
         vector = self._core.state_vector()
         self._groups = [self.DeclareDiscreteState(vector[cut]) for cut in self._cuts]
-        self.DeclarePeriodicDiscreteUpdateEvent(config.controller.dt, config.estimator.offset_s, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.settings.offset_s, self._update)
+        starts = [cut.start for cut in self._cuts]
         for name in names:
-            group = self._groups[[cut.start for cut in self._cuts].index(L[name].start)]
-            self.DeclareStateOutputPort(name, group)
-        self._vector = np.zeros(size)
+            self.DeclareStateOutputPort(name, self._groups[starts.index(L[name].start)])
+        self._vector = np.zeros(self._core.layout.size)
 
     @property
     def core(self) -> EstimatorCore:
@@ -937,23 +698,23 @@ class DancerEstimator(LeafSystem):
         values = [context.get_discrete_state(g).value() for g in self._groups]
         # The core still holds what this block wrote last (same bytes in the context, no
         # other use of the core since): loading it back would be a no-op, skip it.
-        if core._version != self._synced_version or any(
+        if core.version != self._synced_version or any(
                 v.tobytes() != b for v, b in zip(values, self._synced)):
             for v, cut in zip(values, self._cuts):
                 self._vector[cut] = v
             core.load_state_vector(self._vector)
         core.step(context.get_time(), self._waist_in.Eval(context), self._feet_in.Eval(context),
                   self._status_in.Eval(context))
-        s = core._saved_state()
+        s = core.packed_state()
         synced = []
         for g, cut in zip(self._groups, self._cuts):
             part = s[cut]
             discrete_state.set_value(g, part)
             synced.append(part.tobytes())
         self._synced = synced
-        self._synced_version = core._version
+        self._synced_version = core.version
 
 
-def add_estimator(builder, config: "ScenarioConfig") -> DancerEstimator:
+def add_estimator(builder, params: EstimatorParams) -> DancerEstimator:
     """Adds the DancerEstimator to a DiagramBuilder (ports left to the caller to connect)."""
-    return builder.AddSystem(DancerEstimator(config))
+    return builder.AddSystem(DancerEstimator(params))

@@ -24,6 +24,7 @@ All frame changes between W and the CoP frame live in this module and nowhere el
 
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -330,6 +331,18 @@ def wrap_angle(angle):
 def unwrap_near(angle, reference):
     """The representative of `angle` (mod 2 pi) closest to `reference`."""
     return np.asarray(reference) + wrap_angle(np.asarray(angle) - np.asarray(reference))
+
+
+def wrap_angle_float(angle: float) -> float:
+    """`wrap_angle` for one Python float, without numpy (the same arithmetic: Python's float %
+    is numpy's np.mod); for the estimator's per-sample code, where a numpy call costs more
+    than the arithmetic."""
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+
+
+def unwrap_near_float(angle: float, reference: float) -> float:
+    """`unwrap_near` for two Python floats, without numpy (see `wrap_angle_float`)."""
+    return reference + (math.pi - (math.pi - (angle - reference)) % (2.0 * math.pi))
 
 
 def tracked_frame(waist_xy, heading, d: float):

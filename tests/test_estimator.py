@@ -1,6 +1,7 @@
 """DancerEstimator: EKF consistency, re-initialisation, predictor vs brute force, the block vs
 the pure core, and the prediction analysis (Table I / Table II machinery)."""
 
+import dataclasses
 import json
 import math
 
@@ -17,18 +18,10 @@ from analysis.prediction import (
     run_predict,
     synthetic_lipm_motion,
 )
+from diagrams.params import estimator_params
 from diagrams.scenario import load_scenario
 from systems import lipm
-from systems.estimator import (
-    DancerEstimator,
-    EstimatorCore,
-    LipmEkf,
-    dancer_params,
-    predict_constant_velocity,
-    predict_single_support,
-    run_core,
-    std_to_si,
-)
+from systems.estimator import OUTPUTS, DancerEstimator, EstimatorCore, run_core
 from systems.lrf import sample_motion
 from systems.phase import PhaseDetector
 
@@ -36,73 +29,6 @@ from systems.phase import PhaseDetector
 @pytest.fixture(scope="module")
 def config():
     return load_scenario("sim-velocity")
-
-
-# ---------------------------------------------------------------------------------------
-# EKF
-
-
-def test_ekf_is_consistent_on_a_model_matched_run(config):
-    """Truth from (4) with process noise Q, measurements x + v, v ~ N(0, R): the normalised
-    estimation error squared stays inside its chi-square band."""
-    params = dancer_params(config)
-    dt = config.controller.dt
-    Q = np.diag(std_to_si(config.estimator.process_std) ** 2)
-    R = np.diag(std_to_si(config.estimator.measurement_std) ** 2)
-    rng = np.random.default_rng(0)
-    runs, steps = 60, 150
-    nees = np.zeros((runs, steps))
-    Lq, Lr = np.linalg.cholesky(Q), np.linalg.cholesky(R)
-    for r in range(runs):
-        ekf = LipmEkf(params, dt, Q, R)
-        x_true = np.array([-0.05, 0.4, 0.06, -0.1, 0.3, 0.2])
-        x = x_true + Lr @ rng.standard_normal(6)
-        P = R.copy()
-        swing0 = np.array([-0.25, 0.15])
-        vs = np.array([1.2, -0.1])
-        for k in range(steps):
-            p_s = swing0 + vs * ((k % 40) * dt)
-            A, B = lipm.discretize(dt, p_s, params)
-            x_true = A @ x_true + B @ p_s + Lq @ rng.standard_normal(6)
-            ekf.predict(x, P, p_s)
-            ekf.update(x, P, x_true + Lr @ rng.standard_normal(6))
-            e = x - x_true
-            nees[r, k] = e @ np.linalg.solve(P, e)
-    mean_per_step = nees.mean(axis=0)
-    lo, hi = chi2.ppf([0.025, 0.975], 6 * runs) / runs
-    inside = np.mean((mean_per_step > lo) & (mean_per_step < hi))
-    assert inside > 0.9, inside
-    lo_all, hi_all = chi2.ppf([0.005, 0.995], 6 * runs * steps) / (runs * steps)
-    # time-correlated samples: the overall mean is held to a 5 % band around 6 instead
-    assert 6 * 0.95 < nees.mean() < 6 * 1.05, nees.mean()
-    assert lo_all < 6 < hi_all
-
-
-def test_ekf_matches_textbook_update():
-    params = lipm.DancerParams()
-    Q = np.diag([1e-5, 4e-4, 2e-6, 3e-4, 5e-3, 3e-2])
-    R = np.diag([9e-6, 9e-4, 9e-6, 9e-4, 3e-4, 3e-2])
-    ekf = LipmEkf(params, 0.01, Q, R)
-    rng = np.random.default_rng(1)
-    x = rng.standard_normal(6) * 0.1
-    M = rng.standard_normal((6, 6))
-    P = M @ M.T * 1e-3 + np.eye(6) * 1e-4
-    p_s = np.array([0.2, -0.1])
-    z = rng.standard_normal(6) * 0.1
-    A, B = lipm.discretize(0.01, p_s, params)
-    xp = A @ x + B @ p_s
-    Pp = A @ P @ A.T + Q
-    K = Pp @ np.linalg.inv(Pp + R)
-    x_ref = xp + K @ (z - xp)
-    P_ref = (np.eye(6) - K) @ Pp
-    ekf.predict(x, P, p_s)
-    ekf.update(x, P, z)
-    assert np.allclose(x, x_ref, atol=1e-12)
-    assert np.allclose(P, P_ref, atol=1e-12)
-
-
-# ---------------------------------------------------------------------------------------
-# Predictor
 
 
 def _brute_force(x0_cop, cop, swing0_cop, v_s, dt, n, params):
@@ -119,27 +45,15 @@ def _brute_force(x0_cop, cop, swing0_cop, v_s, dt, n, params):
     return np.array(out)
 
 
-def test_predictor_equals_brute_force_rollout():
-    params = lipm.DancerParams()
-    x0 = np.array([0.04, 0.5, -0.03, 0.1, 1.2, 0.5])
-    cop = np.array([2.0, -1.0])
-    swing0 = np.array([-0.3, 0.12])
-    v_s = np.array([1.4, -0.2])
-    out = np.zeros((30, 6))
-    predict_single_support(x0, cop, swing0, v_s, 0.01, 30, params, out)
-    assert np.allclose(out, _brute_force(x0, cop, swing0, v_s, 0.01, 30, params), rtol=0, atol=1e-12)
-
-
-def test_constant_velocity_predictor():
-    out = np.zeros((5, 6))
-    predict_constant_velocity(np.array([1.0, 2.0, 3.0]), np.array([0.1, -0.2, 0.3]), 0.01, 5, out)
-    j = np.arange(1, 6) * 0.01
-    assert np.allclose(out[:, 0], 1.0 + 0.1 * j) and np.allclose(out[:, 4], 3.0 + 0.3 * j)
-    assert np.allclose(out[:, 3], -0.2)
+def _params(config, N=None, keep_baseline=False, **settings):
+    """The estimator's params of `config`, with settings (the estimator: section) changed."""
+    p = estimator_params(config)
+    return dataclasses.replace(p, N=p.N if N is None else N, keep_baseline=keep_baseline,
+                               settings=dataclasses.replace(p.settings, **settings))
 
 
 def _synthetic_measurements(config, seed=0, noise=True, **kw):
-    motion = synthetic_lipm_motion(dancer_params(config), dt=config.controller.dt, **kw)
+    motion = synthetic_lipm_motion(estimator_params(config).dancer, dt=config.controller.dt, **kw)
     rng = np.random.default_rng(seed) if noise else None
     meas = sample_motion(motion.t, motion.waist_pose, motion.left_foot, motion.right_foot, config.sensor,
                          rng, t_samples=motion.t)
@@ -149,7 +63,7 @@ def _synthetic_measurements(config, seed=0, noise=True, **kw):
 @pytest.mark.parametrize("compensate", [False, True])
 def test_core_prediction_in_single_support_is_the_rollout_of_its_estimate(config, compensate):
     motion, meas = _synthetic_measurements(config)
-    core = EstimatorCore(config, compensate_latency=compensate)
+    core = EstimatorCore(_params(config, compensate_latency=compensate))
     status = np.zeros(2)
     checked = 0
     for k in range(len(meas["t"])):
@@ -159,7 +73,7 @@ def test_core_prediction_in_single_support_is_the_rollout_of_its_estimate(config
             det = core.phase
             x_cop = lipm.world_to_cop(core.estimated_state, core.cop)
             swing = meas["feet"][k, 2 * det.swing:2 * det.swing + 2] - core.cop
-            v_s = core.foot_velocity[2 * det.swing:2 * det.swing + 2]
+            v_s = core.foot_velocity.predictor[2 * det.swing:2 * det.swing + 2]
             # latency compensation: the tick at the sample time is 1 ms before the
             # controller's (controller.offset_s - estimator.offset_s); (4) over it first, the
             # swing foot held, then the N steps
@@ -178,7 +92,7 @@ def test_core_prediction_in_single_support_is_the_rollout_of_its_estimate(config
 
 def test_phase_aware_predictor_switches_to_constant_velocity_at_the_expected_landing(config):
     motion, meas = _synthetic_measurements(config)
-    core = EstimatorCore(config, N=30, predictor="phase_aware")
+    core = EstimatorCore(_params(config, N=30, predictor="phase_aware"))
     status = np.zeros(2)
     seen = 0
     for k in range(len(meas["t"])):
@@ -201,14 +115,14 @@ def test_phase_aware_predictor_switches_to_constant_velocity_at_the_expected_lan
 
 
 class _ScriptedDetector(PhaseDetector):
-    """Test harness: the real differentiator, phases from a script (the truth)."""
+    """Test harness: phases from a script (the truth)."""
 
     def __init__(self, base: PhaseDetector, ds, support):
-        super().__init__(base.on, base.off, base._diff.cutoff_hz, order=base._diff.order)
+        super().__init__(base.on, base.off)
         self._ds, self._sup, self._k = ds, support, 0
 
-    def update(self, t, feet):
-        super().update(t, feet)
+    def update(self, t, feet, foot_velocity):
+        super().update(t, feet, foot_velocity)
         self.double_support = bool(self._ds[self._k])
         self.support = int(self._sup[self._k])
         self.swing = -1 if self.double_support else 1 - self.support
@@ -218,7 +132,7 @@ class _ScriptedDetector(PhaseDetector):
 def test_reinitialises_at_a_support_switch_without_a_jump(config):
     # no double support at all: the support changes foot from one sample to the next
     motion, meas = _synthetic_measurements(config, noise=False, t_ds=0.0, t_stand=0.1)
-    core = EstimatorCore(config)
+    core = EstimatorCore(estimator_params(config))
     core.phase = _ScriptedDetector(core.phase, motion.double_support, motion.support)
     status = np.zeros(2)
     est, cops = [], []
@@ -258,13 +172,18 @@ class _Playback(LeafSystem):
         return int(np.clip(np.searchsorted(self._t, context.get_time() + 1e-9) - 1, 0, len(self._t) - 1))
 
 
-def test_leaf_system_matches_the_core(config):
+@pytest.mark.parametrize("keep_baseline", [False, True])
+def test_leaf_system_matches_the_core(config, keep_baseline):
     motion, meas = _synthetic_measurements(config, n_steps=4)
-    est = DancerEstimator(config)
+    N = config.controller.N
+    est = DancerEstimator(_params(config, keep_baseline=keep_baseline))
     assert est.get_name() == "DancerEstimator"
     sizes = {est.get_output_port(i).get_name(): est.get_output_port(i).size() for i in range(est.num_output_ports())}
-    assert sizes == {"predicted_target": 3 * config.controller.N, "current_target": 3,
-                     "estimated_state": 6, "estimated_phase": 2}
+    expected = {"predicted_target": 3 * N, "current_target": 3, "estimated_state": 6, "estimated_phase": 2,
+                "prediction_time": 2, "predicted_states": 6 * N}
+    if keep_baseline:
+        expected["baseline_states"] = 6 * N
+    assert sizes == expected
     builder = DiagramBuilder()
     play = builder.AddSystem(_Playback(meas["t"], meas["waist"], meas["feet"]))
     builder.AddSystem(est)
@@ -273,7 +192,8 @@ def test_leaf_system_matches_the_core(config):
     diagram = builder.Build()
     sim = Simulator(diagram)
     ctx = est.GetMyContextFromRoot(sim.get_mutable_context())
-    ref = run_core(config, meas["t"], meas["waist"], meas["feet"], keep_baseline=False, compensate_latency=None)
+    ref = run_core(estimator_params(config), meas["t"], meas["waist"], meas["feet"], keep_baseline=keep_baseline,
+                   compensate_latency=None)
     dt = config.controller.dt
     n = len(meas["t"]) - 2
     for k in range(n):
@@ -284,6 +204,12 @@ def test_leaf_system_matches_the_core(config):
         assert np.allclose(est.GetOutputPort("current_target").Eval(ctx), ref["current_target"][k], atol=1e-12)
         ph = est.GetOutputPort("estimated_phase").Eval(ctx)
         assert ph[0] == float(ref["double_support"][k]) and ph[1] == float(ref["support"][k])
+        assert np.array_equal(est.GetOutputPort("predicted_states").Eval(ctx), ref["predicted_states"][k].ravel())
+        assert np.array_equal(est.GetOutputPort("prediction_time").Eval(ctx), ref["prediction_time"][k])
+        # no coasting, no latency compensation: the predictions start at the sample's time
+        assert np.all(ref["prediction_time"][k] == meas["t"][k])
+        if keep_baseline:
+            assert np.array_equal(est.GetOutputPort("baseline_states").Eval(ctx), ref["baseline_states"][k].ravel())
 
 
 # ---------------------------------------------------------------------------------------
@@ -291,7 +217,7 @@ def test_leaf_system_matches_the_core(config):
 
 
 def test_process_noise_identification_recovers_model_matched_noise(config):
-    params = dancer_params(config)
+    params = estimator_params(config).dancer
     std = np.array([0.002, 0.01, 0.001, 0.012, 0.02, 0.1])
     motion = synthetic_lipm_motion(params, dt=0.01, n_steps=40, process_std=std, rng=np.random.default_rng(3))
     ident = process_noise_from_motion(motion, params, dt=0.01)
@@ -376,12 +302,12 @@ def test_estimator_options_are_validated(override, message):
 def test_every_velocity_method_runs_in_the_block_and_round_trips_its_state(config, method):
     cfg = load_scenario("sim-velocity", [f"estimator.velocity_method={method}"])
     motion, meas = _synthetic_measurements(cfg, n_steps=4)
-    a = EstimatorCore(cfg)
+    a = EstimatorCore(estimator_params(cfg))
     status = np.zeros(2)
     for k in range(120):
         status[:] = (1.0, meas["t"][k])
         a.step(meas["t"][k], meas["waist"][k], meas["feet"][k], status)
-    b = EstimatorCore(cfg)
+    b = EstimatorCore(estimator_params(cfg))
     b.load_state_vector(a.state_vector())
     for k in range(120, 160):
         status[:] = (1.0, meas["t"][k])
@@ -400,9 +326,44 @@ def test_latency_compensation_predicts_to_the_controllers_times(config):
     v = np.array([0.4, -0.2, 0.3])
     waist = np.column_stack([v[0] * t, v[1] * t, v[2] * t])
     feet = np.tile([0.0, 0.05, 0.0, -0.05], (200, 1))  # standing: double support throughout
-    on = run_core(config, t, waist, feet, compensate_latency=True, keep_baseline=False)
-    off = run_core(config, t, waist, feet, compensate_latency=False, keep_baseline=False)
+    on = run_core(estimator_params(config), t, waist, feet, compensate_latency=True, keep_baseline=False)
+    off = run_core(estimator_params(config), t, waist, feet, compensate_latency=False, keep_baseline=False)
     delay = config.controller.offset_s - config.sensor.offset_s
     assert np.all(on["double_support"][50:])
     np.testing.assert_allclose(on["predicted_states"][150:, :, [0, 2, 4]],
                                off["predicted_states"][150:, :, [0, 2, 4]] + v * delay, atol=1e-6)
+    # and the prediction_time output says so: the tick (estimator.offset_s - sensor.offset_s
+    # after the sample) plus the controller's delay after it
+    np.testing.assert_allclose(on["prediction_time"][150:, 0], t[150:] + delay, atol=1e-12)
+    np.testing.assert_allclose(off["prediction_time"][150:, 0], t[150:], atol=0)
+
+
+@pytest.mark.parametrize("on_reported", [False, True])
+def test_ekf_starts_when_ekf_from_reported_phase_says(config, on_reported):
+    """false: the EKF runs exactly while the detector reports single support and the swing is
+    confirmed (swing speed reached); true: exactly while the detector reports single support
+    (its lift-off from the rhythm comes first)."""
+    from systems.leader import generate_leader_motion
+
+    motion = generate_leader_motion(config.leader, seed=1, duration_s=10.0)
+    meas = sample_motion(motion.t, motion.waist_pose, motion.left_foot, motion.right_foot, config.sensor,
+                         rng=np.random.default_rng(1))
+    core = EstimatorCore(_params(config, ekf_from_reported_phase=on_reported, lift_off_from_rhythm=True))
+    status = np.zeros(2)
+    reported_only = 0
+    for k in range(len(meas["t"])):
+        status[:] = (1.0, meas["t"][k])
+        core.step(meas["t"][k], meas["waist"][k], meas["feet"][k], status)
+        det = core.phase
+        reported = not det.double_support
+        reported_only += reported and not det.swing_confirmed
+        expected = reported and (on_reported or det.swing_confirmed)
+        assert core.ekf_active == expected, k
+        assert bool(core.estimated_phase[0]) == det.double_support  # the port reports the detector's phase
+    assert reported_only > 5  # the two options differ on this stream
+
+
+def test_unknown_options_are_refused(config):
+    for key, value in (("predictor", "oracle"), ("velocity_method", "spline")):
+        with pytest.raises(ValueError, match=key):
+            EstimatorCore(_params(config, **{key: value}))

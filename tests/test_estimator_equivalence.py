@@ -1,6 +1,6 @@
 """The estimator's float-arithmetic code against straightforward matrix-form references.
 
-systems/phase.py, systems/faults.py and systems/estimator.py step their few numbers in Python
+systems/phase.py, systems/gating.py, systems/differentiators.py and systems/estimator.py step their few numbers in Python
 floats (numpy calls on 2-6 element arrays cost more than the arithmetic). The references here
 are the same algorithms written plainly on numpy arrays (as before that rewrite): per-axis
 x <- F x, P <- F P F^T + q G Kalman filters, cascaded low-passes, the phase detector on arrays,
@@ -8,101 +8,31 @@ the outlier gate, the EKF with `lipm.discretize` and the textbook Joseph update,
 with `lipm.rollout` / `lipm.step` and `lipm.tracked_frame`. Outputs must agree to rounding.
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from diagrams.params import estimator_params
 from diagrams.scenario import load_scenario
-from systems import faults, lipm
-from systems.estimator import EstimatorCore, dancer_params, std_to_si
+from systems import gating, lipm
+from systems.estimator import EstimatorCore, std_to_si
 from systems.leader import generate_leader_motion
 from systems.lipm import TH, THD, XD, YD, X, Y
 from systems.lrf import sample_motion
 from systems.phase import (ANCHOR_GAIN, LEFT, LIFT_OFF_CONFIRM_S, LIFT_OFF_HYSTERESIS, LIFT_OFF_MIN_SAMPLES,
                            MODE_DISPLACEMENT, MODE_REST, MODE_RHYTHM, MODE_SPEED, ONSET_FIT_M, ONSET_FIT_WINDOW_S,
-                           RHYTHM_CONFIRM_S, RHYTHM_GAIN, RHYTHM_LEAD_S, RHYTHM_MAX_DS_S, FilteredDifferentiator,
-                           KalmanDifferentiator, PhaseDetector)
+                           RHYTHM_CONFIRM_S, RHYTHM_GAIN, RHYTHM_LEAD_S, RHYTHM_MAX_DS_S, PhaseDetector)
+from systems.differentiators import FilteredDifferentiator
+from systems import faults
+from test_differentiators import RefFiltered, RefKalman  # the matrix forms (tests/ is on the path)
 
 TOL = 1e-9  # m, rad (and their rates)
 
 
 # ---------------------------------------------------------------------------------------
 # References (numpy arrays, matrix form)
-
-
-class RefFiltered:
-    def __init__(self, n, cutoff_hz, order):
-        self.cutoff_hz, self.order = cutoff_hz, order
-        self.stages = np.zeros((order, n))
-        self.position = np.zeros(n)
-        self.t = None
-        self.ready = False
-
-    @property
-    def value(self):
-        return self.stages[-1]
-
-    def update(self, t, p):
-        p = np.array(p, dtype=float)
-        if self.t is None:
-            self.position, self.t = p, t
-            return self.value
-        h = t - self.t
-        if h <= 0.0:
-            return self.value
-        u = (p - self.position) / h
-        if not self.ready:
-            self.stages[:] = u
-            self.ready = True
-        else:
-            a = math.exp(-2.0 * math.pi * self.cutoff_hz * h)
-            for k in range(self.order):
-                self.stages[k] = a * self.stages[k] + (1.0 - a) * u
-                u = self.stages[k]
-        self.position, self.t = p, t
-        return self.value
-
-
-class RefKalman:
-    def __init__(self, n, jerk_std, noise_std):
-        self.q = np.asarray(jerk_std, dtype=float) ** 2
-        self.r = np.asarray(noise_std, dtype=float) ** 2
-        self.x = np.zeros((n, 3))
-        self.P = np.zeros((n, 3, 3))
-        self.t = None
-
-    @property
-    def value(self):
-        return self.x[:, 1].copy()
-
-    @property
-    def smoothed(self):
-        return self.x[:, 0].copy()
-
-    def update(self, t, p):
-        p = np.array(p, dtype=float)
-        if self.t is None:
-            self.x[:] = 0.0
-            self.x[:, 0] = p
-            self.P[:] = [np.diag([r, 1.0, 10.0]) for r in self.r]
-            self.t = t
-            return self.value
-        h = t - self.t
-        if h <= 0.0:
-            return self.value
-        F = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
-        G = np.array([[h**5 / 20, h**4 / 8, h**3 / 6], [h**4 / 8, h**3 / 3, h**2 / 2], [h**3 / 6, h**2 / 2, h]])
-        H = np.array([1.0, 0.0, 0.0])
-        for i in range(len(p)):
-            x = F @ self.x[i]
-            P = F @ self.P[i] @ F.T + self.q[i] * G
-            K = P @ H / (H @ P @ H + self.r[i])
-            x = x + K * (p[i] - H @ x)
-            P = P - np.outer(K, H @ P)
-            self.x[i], self.P[i] = x, 0.5 * (P + P.T)
-        self.t = t
-        return self.value
 
 
 class RefDetector:
@@ -233,7 +163,7 @@ class RefCore:
 
     def __init__(self, config, predictor="paper", compensate_latency=False):
         est = config.estimator
-        self.params = dancer_params(config)
+        self.params = estimator_params(config).dancer
         self.dt, self.N, self.d = config.controller.dt, config.controller.N, config.controller.d
         self.Q = np.diag(std_to_si(est.process_std) ** 2)
         self.R = np.diag(std_to_si(est.measurement_std) ** 2)
@@ -274,18 +204,18 @@ class RefCore:
         if not h > 0.0:
             g[2] += 1
             return False, waist
-        pred = self.waist + np.clip(self.waist_diff.value, -faults.GATE_MAX_VELOCITY, faults.GATE_MAX_VELOCITY) * h
+        pred = self.waist + np.clip(self.waist_diff.value, -gating.GATE_MAX_VELOCITY, gating.GATE_MAX_VELOCITY) * h
         dth = lipm.wrap_angle(waist[2] - pred[2])
         k = round(dth / math.pi)
         if k != 0:
             dth -= k * math.pi
             g[3] += 1
-        if abs(dth) > faults.HEADING_GATE_RAD + 0.5 * faults.GATE_YAW_ACCEL * h * h:
+        if abs(dth) > gating.HEADING_GATE_RAD + 0.5 * gating.GATE_YAW_ACCEL * h * h:
             g[2] += 1
             return False, waist
-        var = self.R[0, 0] + (0.5 * faults.GATE_ACCEL * h * h) ** 2 + (faults.GATE_VELOCITY_ERR * h) ** 2
-        limit = faults.FOOT_JUMP_M + faults.FOOT_SPEED_MPS * h
-        if (np.sum((waist[:2] - pred[:2]) ** 2) > faults.CHI2_GATE * var
+        var = self.R[0, 0] + (0.5 * gating.GATE_ACCEL * h * h) ** 2 + (gating.GATE_VELOCITY_ERR * h) ** 2
+        limit = gating.FOOT_JUMP_M + gating.FOOT_SPEED_MPS * h
+        if (np.sum((waist[:2] - pred[:2]) ** 2) > gating.CHI2_GATE * var
                 or np.hypot(*(feet[:2] - self.feet[:2])) > limit or np.hypot(*(feet[2:] - self.feet[2:])) > limit):
             g[2] += 1
             return False, waist
@@ -352,7 +282,7 @@ class RefCore:
                     self.P = IK @ self.P @ IK.T + K @ self.R @ K.T
                     self.x = lipm.cop_to_world(xc, self.cop)
             self.cop_prev, self.swing_prev = self.cop.copy(), swing.copy()
-        # coasting lead (systems/faults.py)
+        # coasting lead (systems/gating.py)
         g = self.gate
         if det.double_support or new or not self.ekf_active:
             g[1] = self.last_t
@@ -412,8 +342,19 @@ def _stream(scenario, overrides=(), seed=3, duration_s=10.0, with_faults=False):
     return config, rows
 
 
+def _core(config, keep_baseline=False, **settings):
+    """The EstimatorCore of `config`, settings (the estimator: section) changed."""
+    p = estimator_params(config)
+    return EstimatorCore(dataclasses.replace(p, keep_baseline=keep_baseline,
+                                             settings=dataclasses.replace(p.settings, **settings)))
+
+
+def _gate_values(core):
+    return np.array([core.gate.estimate_t, core.gate.rejected, core.gate.flips])
+
+
 def _compare(config, rows, **options):
-    core, ref = EstimatorCore(config, keep_baseline=True, **options), RefCore(config, **options)
+    core, ref = _core(config, keep_baseline=True, **options), RefCore(config, **options)
     worst = 0.0
     checked_ss = 0
     for k, (t, w, f, status) in enumerate(rows):
@@ -426,7 +367,7 @@ def _compare(config, rows, **options):
         assert core.lead_s == pytest.approx(ref.lead, abs=TOL)
         for a, b in ((core.estimated_state, ref.x), (core.predicted_states, ref.predicted_states),
                      (core.predicted_target, ref.predicted_target), (core.current_target, ref.current_target),
-                     (core.baseline_states, ref.baseline_states), (core.gate[1:], ref.gate[1:])):
+                     (core.baseline_states, ref.baseline_states), (_gate_values(core), ref.gate[1:])):
             worst = max(worst, float(np.max(np.abs(a - b))))
         if core.ekf_active:
             worst = max(worst, float(np.max(np.abs(core.P - ref.P))))
@@ -440,41 +381,25 @@ def _compare(config, rows, **options):
 # Tests
 
 
-def test_differentiators_match_their_matrix_forms():
-    rng = np.random.default_rng(0)
-    t = np.cumsum(rng.uniform(0.008, 0.012, 400))
-    t[100] = t[99]  # a repeated sample time is ignored
-    p = np.column_stack([np.sin(3 * t), 0.5 * t**2, np.cos(t)]) + 1e-3 * rng.standard_normal((400, 3))
-    for fast, ref in ((FilteredDifferentiator(3, 8.0, 2), RefFiltered(3, 8.0, 2)),
-                      (FilteredDifferentiator(3, 12.0, 1), RefFiltered(3, 12.0, 1)),
-                      (KalmanDifferentiator(3, [5.0, 5.0, 2.0], [1e-4, 1e-4, 5e-4]),
-                       RefKalman(3, [5.0, 5.0, 2.0], [1e-4, 1e-4, 5e-4]))):
-        for k in range(len(t)):
-            np.testing.assert_allclose(fast.update(t[k], p[k]), ref.update(t[k], p[k]), rtol=0, atol=1e-9)
-        if isinstance(ref, RefKalman):
-            np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(fast.P, ref.P, rtol=1e-9, atol=1e-15)
-            np.testing.assert_allclose(fast.smoothed, ref.smoothed, rtol=0, atol=1e-12)
-
-
 @pytest.mark.parametrize("options", [{}, {"rhythm_lift_off": True}, {"lift_off_m": 0.0008, "rhythm_lift_off": True}])
 def test_phase_detector_matches_the_array_form(options):
     config, rows = _stream("sim-velocity", duration_s=12.0)
     e = config.estimator
-    fast = PhaseDetector(e.swing_speed_on_mps, e.swing_speed_off_mps, e.phase_cutoff_hz, **options)
+    fast = PhaseDetector(e.swing_speed_on_mps, e.swing_speed_off_mps, **options)
+    diff = FilteredDifferentiator(4, e.phase_cutoff_hz, 2)
     ref = RefDetector(e.swing_speed_on_mps, e.swing_speed_off_mps, e.phase_cutoff_hz,
                       options.get("lift_off_m", 0.0), options.get("rhythm_lift_off", False))
     changes = 0
     for t, _, f, status in rows:
         was = fast.double_support
-        fast.update(status[1], f)
+        fast.update(status[1], f.tolist(), diff.push(status[1], f.tolist()))
         ref.update(status[1], f)
         changes += fast.double_support != was
         assert (fast.double_support, fast.support, fast.swing, fast.swing_confirmed) == (
             ref.double_support, ref.support, ref.swing, ref.swing_confirmed)
         assert fast.ss_remaining() == pytest.approx(ref.ss_remaining(), abs=1e-12, nan_ok=True)
         np.testing.assert_allclose(fast.displacement, ref.displacement, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(fast.foot_velocity, ref.diff.value, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(diff.value, ref.diff.value, rtol=0, atol=1e-9)
     assert changes > 20
 
 
@@ -490,21 +415,21 @@ def test_core_matches_the_matrix_form(scenario, overrides, options, with_faults)
     config, rows = _stream(scenario, overrides, with_faults=with_faults)
     core = _compare(config, rows, **options)
     if with_faults:
-        assert core.gate[2] > 10 and core.gate[3] > 10  # rejected and re-resolved samples
+        assert core.gate.rejected > 10 and core.gate.flips > 10  # rejected and re-resolved samples
 
 
 def test_state_vector_round_trips_mid_stream():
     """The float state packed into the vector and loaded into a fresh core: the same steps."""
     config, rows = _stream("sim-velocity", with_faults=True)
-    a = EstimatorCore(config, predictor="phase_aware")
+    a = _core(config, predictor="phase_aware")
     for k, (t, w, f, status) in enumerate(rows):
         if k % 50 == 17:
-            b = EstimatorCore(config, predictor="phase_aware")
+            b = _core(config, predictor="phase_aware")
             b.load_state_vector(a.state_vector())
             assert np.array_equal(b.state_vector(), a.state_vector(), equal_nan=True)
             a = b
         a.step(t, w, f, status)
-    c = EstimatorCore(config, predictor="phase_aware")
+    c = _core(config, predictor="phase_aware")
     for t, w, f, status in rows:
         c.step(t, w, f, status)
     assert np.array_equal(c.state_vector(), a.state_vector(), equal_nan=True)

@@ -10,7 +10,8 @@ import pytest
 
 from analysis.fault_matrix import CASES, EXP, SIM, FaultCase, configure, run_case, run_log
 from diagrams.scenario import FaultConfig, ScenarioError, load_scenario
-from systems import faults
+from diagrams.params import estimator_params
+from systems import faults, gating
 from systems.estimator import EstimatorCore
 from systems.leader import generate_leader_motion
 from systems.lrf import sample_motion
@@ -105,7 +106,7 @@ def stream():
 
 
 def run_stream(config, meas, corrupt=None):
-    core = EstimatorCore(config)
+    core = EstimatorCore(estimator_params(config))
     out = np.zeros((len(meas["t"]), 6))
     pred = np.zeros((len(meas["t"]), core.N, 3))
     for k, t in enumerate(meas["t"]):
@@ -133,7 +134,7 @@ def test_estimator_coasts_through_a_dropout_and_recovers(stream):
     moved = np.hypot(*(pred[i1, 0, :2] - pred[i0, 0, :2]))
     truth_moved = np.hypot(*(truth[i1, :2] - truth[i0, :2]))
     assert truth_moved > 0.02 and moved > 0.5 * truth_moved
-    after = t >= 4.3 + faults.RECOVERY_BOUND_S
+    after = t >= 4.3 + gating.RECOVERY_BOUND_S
     clean_err = np.hypot(clean[:, 0] - truth[:, 0], clean[:, 2] - truth[:, 1])
     assert err[after].max() < max(0.005, 2.0 * clean_err[after].max())
 
@@ -152,15 +153,15 @@ def test_estimator_rejects_or_re_resolves_outliers(stream, kind, size, duration)
     assert np.max(np.abs(est[:, 4] - clean[:, 4])) < math.radians(ang_tol)
     assert np.max(np.hypot(est[:, 0] - clean[:, 0], est[:, 2] - clean[:, 2])) < pos_tol
     if kind == "heading_flip":
-        assert core.gate[3] >= 99  # every flipped sample re-resolved
+        assert core.gate.flips >= 99  # every flipped sample re-resolved
     else:
-        assert core.gate[2] >= round(duration / 0.01) - 1  # rejected
+        assert core.gate.rejected >= round(duration / 0.01) - 1  # rejected
 
 
 def test_gate_accepts_a_persistent_jump_after_a_bounded_time():
     R = 0.003 ** 2
-    assert faults.reacquire_time(R, 0.005) == 0.0
-    h = faults.reacquire_time(R, 0.2)
+    assert gating.reacquire_time(R, 0.005) == 0.0
+    h = gating.reacquire_time(R, 0.2)
     assert 0.1 < h < 0.3
 
 
@@ -256,7 +257,7 @@ def test_mpc_falls_back_when_osqp_hits_its_iteration_limit(monkeypatch):
 # Closed loop: one short run per fault (the matrix's cases, shorter)
 
 DURATION = 14.0
-# The cases whose recovery is checked against faults.RECOVERY_BOUND_S, and their runs:
+# The cases whose recovery is checked against gating.RECOVERY_BOUND_S, and their runs:
 # solver_fail 0.3 s is kept out (see the slow test: the paper's MPC, near-greedy under its
 # jerk bound, falls into a slowly decaying limit cycle after a 0.3 s stop).
 FAST = [c for c in CASES if c.scenario == SIM and not (c.fault.kind == "solver_fail" and c.fault.duration_s > 0.2)]
@@ -268,7 +269,7 @@ def baselines():
     return {}
 
 
-def _check(case, baselines, bound=faults.RECOVERY_BOUND_S):
+def _check(case, baselines, bound=gating.RECOVERY_BOUND_S):
     if case.scenario not in baselines:
         baselines[case.scenario] = run_log(configure(case.scenario, DURATION, 0))
     row = run_case(case, DURATION, 0, baselines[case.scenario])

@@ -1,4 +1,4 @@
-"""Support-phase detection from measured feet: differentiation, hysteresis, agreement with truth."""
+"""Support-phase detection from measured feet: hysteresis, lift-offs, agreement with truth."""
 
 import math
 
@@ -6,83 +6,24 @@ import numpy as np
 import pytest
 
 from diagrams.scenario import load_scenario
+from systems.differentiators import FilteredDifferentiator
 from systems.lrf import sample_motion
-from systems.phase import (FilteredDifferentiator, KalmanDifferentiator, PhaseDetector, PolynomialDifferentiator,
-                           agreement, detect_phases)
+from systems.phase import DETECTOR_ORDER, RHYTHM_CONFIRM_S, PhaseDetector, PhaseState, agreement, detect_phases
 
 
-def test_filtered_differentiator_tracks_a_ramp_and_round_trips_its_state():
-    for order in (1, 2):
-        diff = FilteredDifferentiator(2, cutoff_hz=8.0, order=order)
-        for k in range(200):
-            diff.update(0.01 * k, np.array([0.3 * 0.01 * k, -1.0]))
-        assert np.allclose(diff.value, [0.3, 0.0], atol=1e-9)
-        saved = np.zeros(diff.state_size)
-        diff.save(saved)
-        other = FilteredDifferentiator(2, cutoff_hz=8.0, order=order)
-        other.load(saved)
-        a = diff.update(2.0, np.array([0.7, -1.0])).copy()
-        b = other.update(2.0, np.array([0.7, -1.0])).copy()
-        assert np.array_equal(a, b)
+class _Fed:
+    """A PhaseDetector fed by its own FilteredDifferentiator (what `detect_phases` does)."""
 
+    def __init__(self, det, cutoff_hz=12.0, order=DETECTOR_ORDER):
+        self.det, self.diff = det, FilteredDifferentiator(4, cutoff_hz, order)
 
-def _parabola(t):
-    return np.column_stack([0.3 * t + 0.8 * t**2, -1.0 + 0.0 * t, 2.0 - 0.5 * t**2])
-
-
-def _rates(t):
-    return np.column_stack([0.3 + 1.6 * t, 0.0 * t, -1.0 * t])
-
-
-def test_polynomial_differentiator_is_exact_without_lag_at_constant_acceleration():
-    t = 0.01 * np.arange(200) + 0.002 * np.sin(np.arange(200))  # uneven spacing too
-    p = _parabola(t)
-    diff = PolynomialDifferentiator(3, window=15, degree=2)
-    for k in range(len(t)):
-        v = diff.update(t[k], p[k])
-        if k >= 3:
-            np.testing.assert_allclose(v, _rates(t)[k], atol=1e-8)
-            np.testing.assert_allclose(diff.smoothed, p[k], atol=1e-10)
-    saved = np.zeros(diff.state_size)
-    diff.save(saved)
-    other = PolynomialDifferentiator(3, window=15, degree=2)
-    other.load(saved)
-    q = np.array([1.0, 2.0, 3.0])
-    assert np.array_equal(diff.update(2.5, q).copy(), other.update(2.5, q).copy())
-    # a cascaded low-pass lags the same parabola: its error is the lag times the acceleration
-    lp = FilteredDifferentiator(3, 8.0, 2)
-    for k in range(len(t)):
-        lp.update(t[k], p[k])
-    assert abs(lp.value[0] - _rates(t)[-1, 0]) > 0.05
-
-
-def test_kalman_differentiator_tracks_constant_acceleration_and_filters_noise():
-    rng = np.random.default_rng(0)
-    t = 0.01 * np.arange(600)
-    p = _parabola(t)
-    noise = 1e-4
-    kd = KalmanDifferentiator(3, jerk_std=[5.0, 5.0, 2.0], noise_std=noise)
-    err_v, err_p = [], []
-    for k in range(len(t)):
-        kd.update(t[k], p[k] + noise * rng.standard_normal(3))
-        if k > 200:
-            err_v.append(kd.value - _rates(t)[k])
-            err_p.append(kd.smoothed - p[k])
-    err_v, err_p = np.array(err_v), np.array(err_p)
-    assert np.all(np.abs(err_v.mean(axis=0)) < 2e-3)  # no lag: unbiased at constant acceleration
-    assert np.all(err_p.std(axis=0) < noise)  # less noise than the measurement
-    # and a smooth velocity: far less noise than a difference of two samples (sqrt(2) noise / h)
-    assert np.all(err_v.std(axis=0) < 0.6 * math.sqrt(2.0) * noise / 0.01)
-    saved = np.zeros(kd.state_size)
-    kd.save(saved)
-    other = KalmanDifferentiator(3, jerk_std=[5.0, 5.0, 2.0], noise_std=noise)
-    other.load(saved)
-    q = p[-1] + 0.01
-    assert np.array_equal(kd.update(6.0, q).copy(), other.update(6.0, q).copy())
+    def update(self, t, feet):
+        self.det.update(t, feet, self.diff.update(t, feet).tolist())
+        return self.det
 
 
 def test_hysteresis_between_on_and_off_thresholds():
-    det = PhaseDetector(on_mps=0.25, off_mps=0.12, cutoff_hz=1000.0, order=1)  # ~no filtering
+    det = _Fed(PhaseDetector(on_mps=0.25, off_mps=0.12), cutoff_hz=1000.0, order=1)  # ~no filtering
     x = 0.0
     t = 0.0
     det.update(t, np.array([x, 0.0, 0.0, 0.3]))
@@ -92,20 +33,28 @@ def test_hysteresis_between_on_and_off_thresholds():
         t += 0.01
         x += v * 0.01
         det.update(t, np.array([x, 0.0, 0.0, 0.3]))
-        phases.append((det.double_support, det.support, det.swing))
+        phases.append((det.det.double_support, det.det.support, det.det.swing))
     assert all(p[0] for p in phases[:5])  # 0.2 < on: double support
     assert all(p == (False, 1, 0) for p in phases[5:15])  # swinging left, stance right, kept at 0.18
     assert all(p[0] and p[1] == 0 for p in phases[15:])  # landed: double support, weight on left
 
 
-def test_detector_never_reads_truth_and_is_deterministic():
-    config = load_scenario("sim-velocity")
-    e = config.estimator
-    t = np.arange(100) * 0.01
-    feet = np.zeros((100, 4))
-    a = detect_phases(t, feet, e.swing_speed_on_mps, e.swing_speed_off_mps, e.velocity_cutoff_hz)
-    b = detect_phases(t, feet, e.swing_speed_on_mps, e.swing_speed_off_mps, e.velocity_cutoff_hz)
-    assert np.array_equal(a[0], b[0]) and np.all(a[0])
+def test_still_feet_with_sensor_noise_never_swing():
+    """The thresholds sit above the speed noise of a still foot (EstimatorConfig's comment:
+    with 0.2 mm foot noise the 12 Hz speed stays below 0.022 m/s on 99.9 % of the samples, the
+    swing threshold is 0.05 m/s): 60 s of two still feet with that noise, no swing detected,
+    with the rhythm lift-off on too (it needs a learned rhythm: none without steps)."""
+    e = load_scenario("sim-velocity").estimator
+    t = np.arange(6000) * 0.01
+    feet = np.array([0.0, 0.1, 0.0, -0.1]) + 0.0002 * np.random.default_rng(5).standard_normal((6000, 4))
+    ds, sup = detect_phases(t, feet, e.swing_speed_on_mps, e.swing_speed_off_mps, e.phase_cutoff_hz,
+                            rhythm_lift_off=True)
+    assert np.all(ds) and np.all(sup == 0)
+    # and the same feet with one foot stepping are seen (the test can fail both ways)
+    feet[3000:3050, 0] += np.linspace(0.0, 0.25, 50)
+    feet[3050:, 0] += 0.25
+    ds, sup = detect_phases(t, feet, e.swing_speed_on_mps, e.swing_speed_off_mps, e.phase_cutoff_hz)
+    assert not np.all(ds[3000:3060]) and np.all(sup[~ds] == 1)
 
 
 def _leader_phases(seed, noise, overrides=()):
@@ -148,9 +97,11 @@ def test_phase_detector_agrees_95_percent_with_the_leader():
     1-5; `pbdr predict --scenario sim-velocity`: 0.967 on seed 0, 0.966 on seed 7)."""
     ds, sup, tds, tsup, _ = _leader_phases(seed=1, noise=True)
     assert agreement(ds, sup, tds, tsup) >= 0.95
-    # the speed thresholds alone, for the record
+    # the speed thresholds alone see every lift-off late: the rhythm's earlier lift-off is
+    # what brings the agreement up
+    rhythm = agreement(ds, sup, tds, tsup)
     ds, sup, tds, tsup, _ = _leader_phases(seed=1, noise=True, overrides=["estimator.lift_off_from_rhythm=false"])
-    assert 0.92 < agreement(ds, sup, tds, tsup) < 0.935
+    assert agreement(ds, sup, tds, tsup) < rhythm - 0.01
 
 
 def _steps(n_steps=6, t_stand=1.0, t_ds=0.17, t_ss=0.52, length=0.5, noise=0.0, seed=0):
@@ -187,7 +138,11 @@ def test_rhythm_lift_off_is_early_and_speed_confirms_it():
     lift = lambda ds: np.flatnonzero(np.diff(ds.astype(int)) == -1)
     land = lambda ds: np.flatnonzero(np.diff(ds.astype(int)) == 1)
     truth = lift(tds)
-    assert np.all(lift(plain[0]) - truth >= 3)  # speed alone: 3-4 samples late
+    # speed alone is late: a minimum-jerk swing of length L over T, speed 30 L / T tau^2 (1 - tau)^2,
+    # reaches the 0.05 m/s threshold only at tau_on (solved below); the filtered speed lags more
+    tau = np.linspace(0.0, 0.5, 500001)
+    tau_on = tau[np.argmax(30.0 * 0.5 / 0.52 * tau**2 * (1.0 - tau)**2 > 0.05)]
+    assert np.all(lift(plain[0]) - truth >= math.floor(tau_on * 0.52 / 0.01))
     # the first two lift-offs teach the rhythm; from then on within a sample of the truth
     # (and an 11th, after the last step, withdrawn at the end)
     early = lift(rhythm[0])
@@ -196,27 +151,27 @@ def test_rhythm_lift_off_is_early_and_speed_confirms_it():
     # landings are the speed thresholds' in both
     assert np.array_equal(land(plain[0]), land(rhythm[0])[:10])
     # swing_confirmed is the speed detector's single support
-    det = PhaseDetector(0.05, 0.035, 12.0, rhythm_lift_off=True)
+    det = _Fed(PhaseDetector(0.05, 0.035, rhythm_lift_off=True))
     confirmed = []
     for k in range(len(t)):
-        det.update(t[k], feet[k])
-        confirmed.append(det.swing_confirmed)
+        confirmed.append(det.update(t[k], feet[k]).swing_confirmed)
     assert np.array_equal(np.array(confirmed), ~plain[0])
 
 
 def test_rhythm_lift_off_is_withdrawn_when_the_dancer_waits():
     t, feet, tds, tsup = _steps(n_steps=4)
     # after the fourth step the dancer stands: the rhythm's lift-off comes, nothing moves
-    det = PhaseDetector(0.05, 0.035, 12.0, rhythm_lift_off=True)
+    det = _Fed(PhaseDetector(0.05, 0.035, rhythm_lift_off=True))
     ss = []
     for k in range(len(t)):
-        det.update(t[k], feet[k])
-        ss.append(not det.double_support)
+        ss.append(not det.update(t[k], feet[k]).double_support)
     ss = np.array(ss)
     last_landing = np.flatnonzero(np.diff(tds.astype(int)) == 1)[-1]
     tail = ss[last_landing + 5:]
     assert tail.any()  # the expected lift-off was reported...
-    assert np.sum(tail) <= 11 and not tail[-10:].any()  # ...and withdrawn within 0.1 s
+    # ...and withdrawn RHYTHM_CONFIRM_S after it was reported (the reporting sample and the
+    # samples up to that time)
+    assert np.sum(tail) <= round(RHYTHM_CONFIRM_S / 0.01) + 1 and not tail[-10:].any()
 
 
 def test_displacement_lift_off_with_hysteresis_and_state_round_trip():
@@ -230,17 +185,43 @@ def test_displacement_lift_off_with_hysteresis_and_state_round_trip():
     still = np.zeros((2000, 4)) + 0.0002 * np.random.default_rng(1).standard_normal((2000, 4))
     ds, _ = detect_phases(0.01 * np.arange(2000), still, 0.05, 0.035, 12.0, lift_off_m=0.001)
     assert np.all(ds)
-    # the state round-trips mid-swing
-    a = PhaseDetector(0.05, 0.035, 12.0, lift_off_m=0.001, rhythm_lift_off=True)
-    b = PhaseDetector(0.05, 0.035, 12.0, lift_off_m=0.001, rhythm_lift_off=True)
+    # the state round-trips mid-swing (the differentiator's too)
+    fa = _Fed(PhaseDetector(0.05, 0.035, lift_off_m=0.001, rhythm_lift_off=True))
+    fb = _Fed(PhaseDetector(0.05, 0.035, lift_off_m=0.001, rhythm_lift_off=True))
+    a, b = fa.det, fb.det
     k_mid = lift(disp[0])[3] + 2
     for k in range(k_mid):
-        a.update(t[k], feet[k])
+        fa.update(t[k], feet[k])
     saved = np.zeros(a.state_size)
     a.save(saved)
     b.load(saved)
+    fb.diff.load(fa.diff.state_values())
     for k in range(k_mid, len(t)):
-        a.update(t[k], feet[k])
-        b.update(t[k], feet[k])
+        fa.update(t[k], feet[k])
+        fb.update(t[k], feet[k])
         assert (a.double_support, a.support, a.swing, a.swing_confirmed) == (
             b.double_support, b.support, b.swing, b.swing_confirmed)
+        np.testing.assert_array_equal(a.state_values(), b.state_values())
+
+
+def test_state_layout_names_every_value_it_saves():
+    """PhaseState (a namedview) names the saved state: each field read through the view equals
+    the detector attribute it stands for, and save / load / save is the identity."""
+    t, feet, _, _ = _steps(noise=0.0002)
+    fed = _Fed(PhaseDetector(0.05, 0.035, lift_off_m=0.001, rhythm_lift_off=True))
+    for k in range(260):  # mid-swing, rhythm learned
+        det = fed.update(t[k], feet[k])
+    assert not det.double_support and not math.isnan(det.ds_duration)
+    saved = np.array(det.state_values())
+    view = PhaseState(saved)
+    assert len(saved) == det.state_size == len(PhaseState.get_fields())
+    assert bool(view.double_support) == det.double_support and view.support == det.support
+    assert view.swing == det.swing and [view.swinging_left, view.swinging_right] == list(det.swinging)
+    assert [view.speed_left, view.speed_right] == list(det.speed)
+    assert [view.anchor_lx, view.anchor_ly, view.anchor_rx, view.anchor_ry] == list(det.anchor)
+    assert [view.displacement_left, view.displacement_right] == list(det.displacement)
+    assert view.ds_duration == det.ds_duration and view.ss_duration == det.ss_duration
+    assert view.phase_start_t == det.phase_start_t
+    other = PhaseDetector(0.05, 0.035, lift_off_m=0.001, rhythm_lift_off=True)
+    other.load(saved)
+    np.testing.assert_array_equal(np.array(other.state_values()), saved)

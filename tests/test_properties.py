@@ -15,6 +15,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from diagrams.scenario import load_scenario
 from systems import lipm
+from diagrams.params import estimator_params
 from systems.estimator import EstimatorCore
 from systems.mpc import FollowerMpc
 
@@ -232,7 +233,7 @@ event = st.sampled_from(["ok", "ok", "ok", "ok", "dropout", "nan", "inf", "huge"
 @given(events=st.lists(st.tuples(event, st.integers(1, 40)), min_size=3, max_size=12),
        speed=st.floats(0.0, 1.0), turn=st.floats(-2.0, 2.0), seed=st.integers(0, 1000))
 def test_estimator_outputs_stay_finite_under_random_streams(est_config, events, speed, turn, seed):
-    core = EstimatorCore(est_config)
+    core = EstimatorCore(estimator_params(est_config))
     rng = np.random.default_rng(seed)
     t = 0.0
     for kind, count in events:

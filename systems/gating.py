@@ -1,0 +1,219 @@
+"""The estimator's defence against faulty samples: `InnovationGate`. Pure Python; no Drake.
+
+`InnovationGate.accept` decides whether a sample is new and usable: a sample is new when valid
+and its time differs from the last seen one and from the last accepted one; it is rejected when
+non-finite, older than the last accepted one, when a foot jumps farther than `FOOT_JUMP_M` +
+`FOOT_SPEED_MPS` h, or when the waist position fails a chi-square gate (2 dof, `CHI2_GATE`) on
+its innovation against the constant-velocity prediction from the last accepted sample, with
+covariance R_xy + (A h^2 / 2)^2 + (V h)^2 (A = `GATE_ACCEL`, V = `GATE_VELOCITY_ERR`, h the
+time since the last accepted sample, `gate_variance`). The covariance grows with h, so a
+persistent change is accepted after a bounded time (`reacquire_time`): a spike is rejected, a
+real jump is followed. The heading is ambiguous by pi (an ellipse fit), so it is re-resolved by
+continuity (the candidate heading + k pi nearest to the prediction); a remaining jump above
+`HEADING_GATE_RAD` (+ `GATE_YAW_ACCEL` h^2 / 2) is rejected.
+
+`InnovationGate.coasting_lead` gives the predictor's lead so that with no sample (dropout,
+rejection) the prediction coasts: while the EKF runs its time update moves the estimate one
+period each tick (model (4)), so the lead counts from the time the estimate refers to; otherwise
+the pose is the last accepted sample's and the lead (constant velocity) grows.
+
+Recovery bound (tests/test_faults.py checks it in closed loop): samples are accepted again at
+the first valid sample after a dropout (no state is reset), a spike shorter than
+`reacquire_time` is never accepted; the tracking error returns to its no-fault envelope within
+`RECOVERY_BOUND_S` after the fault ends.
+
+The gate's state (`GateState`, a namedview) is a few floats; `state_values` / `load` move it to
+and from the Drake block's discrete state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.containers import namedview
+
+from systems.lipm import wrap_angle_float
+
+# chi-square quantile, 2 degrees of freedom, p = 0.9999
+CHI2_GATE = 18.42
+# Leader waist acceleration and velocity-estimate error allowed for in the gate's prediction.
+GATE_ACCEL = 3.0  # m/s^2 (a slow waltz peaks at ~2)
+GATE_VELOCITY_ERR = 0.1  # m/s
+HEADING_GATE_RAD = math.radians(30.0)
+GATE_YAW_ACCEL = math.radians(600.0)  # rad/s^2
+# The prediction's velocity is clipped to what a dancer can do (a garbage velocity estimate
+# must not steer the gate).
+GATE_MAX_VELOCITY = np.array([2.0, 2.0, math.radians(360.0)])  # m/s, m/s, rad/s
+FOOT_JUMP_M = 0.25
+FOOT_SPEED_MPS = 6.0
+# After a fault ends, the tracking error is back within its no-fault envelope within this.
+RECOVERY_BOUND_S = 2.5
+
+# last_seen_t: the last valid sample time seen (accepted or not); accepted_t: the last accepted
+# sample's time (-inf: none yet); estimate_t: the time the estimate refers to (coasting);
+# rejected: samples rejected so far; flips: headings re-resolved by pi so far.
+GateState = namedview("GateState", ("last_seen_t", "accepted_t", "estimate_t", "rejected", "flips"))
+GATE_SIZE = len(GateState.get_fields())
+
+_MAX_VELOCITY = tuple(float(v) for v in GATE_MAX_VELOCITY)
+
+
+def gate_variance(R_xy: float, h: float) -> float:
+    """The position gate's variance per axis h seconds after the last accepted sample [m^2]."""
+    return R_xy + (0.5 * GATE_ACCEL * h * h) ** 2 + (GATE_VELOCITY_ERR * h) ** 2
+
+
+def reacquire_time(R_xy: float, jump_m: float) -> float:
+    """Time after which the position gate accepts a persistent jump of jump_m [s] (bisection
+    on the monotonic `gate_variance`, to 1e-17 s)."""
+    if jump_m ** 2 <= CHI2_GATE * R_xy:
+        return 0.0
+    lo, hi = 0.0, 10.0
+    for _ in range(60):
+        h = 0.5 * (lo + hi)
+        if jump_m ** 2 <= CHI2_GATE * gate_variance(R_xy, h):
+            hi = h
+        else:
+            lo = h
+    return hi
+
+
+class InnovationGate:
+    """The outlier gate and the coasting lead, with their state (see the module docstring).
+
+    Args:
+        r_xy: the waist position's measurement variance per axis [m^2].
+        period_s: the estimator's period [s].
+        controller_delay_s: from the estimator's tick to the controller's [s].
+        compensate_latency: the lead includes that delay (`EstimatorConfig.compensate_latency`).
+    """
+
+    def __init__(self, r_xy: float, period_s: float, controller_delay_s: float, compensate_latency: bool):
+        self.r_xy = float(r_xy)
+        self.period_s = float(period_s)
+        self.controller_delay_s = float(controller_delay_s)
+        self.compensate_latency = bool(compensate_latency)
+        self.reset()
+
+    def reset(self) -> None:
+        self._s = [-math.inf, -math.inf, 0.0, 0.0, 0.0]  # GateState's fields
+
+    # -- state ----------------------------------------------------------------------------
+
+    @property
+    def state_size(self) -> int:
+        return GATE_SIZE
+
+    def state_values(self) -> list:
+        """The state as a list of floats, in the order of `GateState`'s fields."""
+        return self._s[:]
+
+    def load(self, v) -> None:
+        s = GateState([float(x) for x in v[:GATE_SIZE]])
+        self._s = [s.last_seen_t, s.accepted_t, s.estimate_t, s.rejected, s.flips]
+
+    @property
+    def state(self) -> GateState:
+        """The state as a `GateState` over a copy."""
+        return GateState(np.array(self._s))
+
+    @property
+    def accepted_t(self) -> float:
+        """The last accepted sample's time [s] (-inf before the first)."""
+        return self._s[1]
+
+    @property
+    def estimate_t(self) -> float:
+        """The time the estimate refers to [s] (see `coasting_lead`)."""
+        return self._s[2]
+
+    @property
+    def rejected(self) -> int:
+        return int(self._s[3])
+
+    @property
+    def flips(self) -> int:
+        return int(self._s[4])
+
+    # -- the gate -------------------------------------------------------------------------
+
+    def accept(self, status, waist_pose, feet, last_waist, waist_velocity, last_feet):
+        """(new, waist_pose): whether the sample is new and accepted, and, if so, the waist as
+        a list (x, y, heading) with its heading re-resolved by continuity (else waist_pose as
+        given). An accepted sample's time becomes `accepted_t`.
+
+        Args:
+            status: [valid, sample time].
+            waist_pose, feet: the sample (3 and 4 floats, lists).
+            last_waist: the last accepted waist (x, y, heading unwrapped), or None before the
+                first accepted sample (the first finite sample is accepted as it is).
+            waist_velocity: the filtered waist velocity (3 floats).
+            last_feet: the last accepted feet (4 floats).
+        """
+        g = self._s
+        ts = status[1]
+        if not (status[0] > 0.5 and ts != g[0] and ts != g[1]):
+            return False, waist_pose
+        g[0] = ts
+        # plain float arithmetic: 3 + 4 numbers, numpy calls would cost more than the math
+        w0, w1, w2 = waist_pose[0], waist_pose[1], waist_pose[2]
+        f0, f1, f2, f3 = feet[0], feet[1], feet[2], feet[3]
+        isfinite = math.isfinite
+        if not (isfinite(ts) and isfinite(w0) and isfinite(w1) and isfinite(w2) and isfinite(f0)
+                and isfinite(f1) and isfinite(f2) and isfinite(f3)):
+            g[3] += 1.0
+            return False, waist_pose
+        if last_waist is None:  # the first sample
+            g[1] = ts
+            return True, [w0, w1, w2]
+        h = ts - g[1]
+        if not h > 0.0:
+            g[3] += 1.0
+            return False, waist_pose
+        v0, v1, v2 = waist_velocity
+        m0, m1, m2 = _MAX_VELOCITY
+        p0 = last_waist[0] + min(max(v0, -m0), m0) * h
+        p1 = last_waist[1] + min(max(v1, -m1), m1) * h
+        p2 = last_waist[2] + min(max(v2, -m2), m2) * h
+        # heading: the candidate + k pi nearest to the prediction
+        dth = wrap_angle_float(w2 - p2)
+        k = round(dth / math.pi)
+        if k != 0:
+            dth -= k * math.pi
+            g[4] += 1.0
+        if abs(dth) > HEADING_GATE_RAD + 0.5 * GATE_YAW_ACCEL * h * h:
+            g[3] += 1.0
+            return False, waist_pose
+        w2 = p2 + dth
+        d2 = (w0 - p0) ** 2 + (w1 - p1) ** 2
+        if d2 > CHI2_GATE * gate_variance(self.r_xy, h):
+            g[3] += 1.0
+            return False, waist_pose
+        limit = FOOT_JUMP_M + FOOT_SPEED_MPS * h
+        if (math.hypot(f0 - last_feet[0], f1 - last_feet[1]) > limit
+                or math.hypot(f2 - last_feet[2], f3 - last_feet[3]) > limit):
+            g[3] += 1.0
+            return False, waist_pose
+        g[1] = ts
+        return True, [w0, w1, w2]
+
+    def coasting_lead(self, t: float, new: bool, ekf_running: bool) -> float:
+        """The predictor's lead at tick time t [s]: how far after the time the estimate refers
+        to (`estimate_t`) the prediction starts.
+
+        The estimate refers to the last accepted sample when there is a new one or the EKF does
+        not run (the double support's pose is the sample's); with the EKF running and no new
+        sample, its time update moved the estimate one period, so `estimate_t` advances by one
+        period. Without latency compensation the lead is 0 unless the estimate is more than a
+        period old (coasting); with it, the time from the estimate to the controller's tick.
+        """
+        g = self._s
+        if new or not ekf_running:
+            g[2] = g[1]
+        else:
+            g[2] += self.period_s
+        since = t - g[2]
+        if self.compensate_latency:
+            return max(0.0, since + self.controller_delay_s)
+        return since if since > self.period_s else 0.0
