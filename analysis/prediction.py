@@ -578,8 +578,8 @@ def predict_motion(config, motion, horizons, seed=0, sensor_noise=True, predicto
     meas = sample_motion(motion.t, motion.waist_pose, motion.left_foot, motion.right_foot,
                          config.sensor, rng, t_samples=ts)
     params = estimator_params(config)
-    params = dataclasses.replace(params, N=max(n_max, config.controller.N),
-                                 settings=dataclasses.replace(params.settings, predictor=predictor or params.settings.predictor))
+    settings = dataclasses.replace(params.settings, predictor=predictor or params.settings.predictor)
+    params = dataclasses.replace(params, N=max(n_max, config.controller.N), settings=settings)
     run = run_core(params, meas["t"], meas["waist"], meas["feet"])
     scored = ~np.asarray(motion.double_support, dtype=bool)
     if getattr(motion, "valid", None) is not None:

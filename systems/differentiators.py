@@ -1,8 +1,8 @@
 """Causal differentiation of sampled positions: the velocities the estimator and the phase
 detector use (paper Sect. III: "filtered differentiation of the measured positions").
 
-- `FilteredDifferentiator`: the backward difference through cascaded first-order low-passes,
-  at one or several bandwidths (`FootVelocity`: the feet's, one difference and two bands).
+- `FilteredDifferentiator`: the backward difference through cascaded first-order low-passes
+  (the feet's velocities, and the waist's with velocity_method "filtered").
 - `PolynomialDifferentiator`: a causal least-squares polynomial (Savitzky-Golay).
 - `KalmanDifferentiator`: a constant-acceleration Kalman filter per axis.
 
@@ -50,27 +50,22 @@ class FilteredDifferentiator:
     Order 1 is the classic "dirty derivative" (lag 1 / (2 pi f_c)); order 2 (critically damped
     second order, twice the lag) divides the noise of a 100 Hz differentiation by about 2.5.
 
-    Several bandwidths: `cutoff_hz` may be a sequence; the one backward difference then feeds
-    one cascade per cut-off (`band_value_list(k)`; `value` is band 0's).
-
     Attributes:
-        value: (n,) current derivative estimate of band 0 (zeros until two samples were seen; a copy).
+        value: (n,) current derivative estimate (zeros until two samples were seen; a copy).
         value_list: the same as a list of floats (read it, do not modify it).
         position: (n,) last sample (a copy).
         ready: True once two samples were seen.
     """
 
-    def __init__(self, n: int, cutoff_hz, order: int = 1):
-        cutoffs = [float(c) for c in (cutoff_hz if isinstance(cutoff_hz, (list, tuple)) else [cutoff_hz])]
-        if not cutoffs or not all(c > 0 for c in cutoffs):
+    def __init__(self, n: int, cutoff_hz: float, order: int = 1):
+        if not cutoff_hz > 0:
             raise ValueError(f"cutoff must be positive, got {cutoff_hz}")
         if order < 1:
             raise ValueError(f"order must be at least 1, got {order}")
         self.n = int(n)
         self.order = int(order)
-        self.cutoffs_hz = tuple(cutoffs)
-        self.cutoff_hz = cutoffs[0]
-        self._gains = [{} for _ in cutoffs]  # per band, per sample spacing h: (a, 1 - a)
+        self.cutoff_hz = float(cutoff_hz)
+        self._gains = {}  # per sample spacing h: (a, 1 - a)
         self._pos = [0.0] * self.n
         self.reset()
 
@@ -89,25 +84,18 @@ class FilteredDifferentiator:
 
     @property
     def stages(self) -> np.ndarray:
-        """(order, n) band 0's low-passes' outputs (a copy; the last is `value`)."""
-        return np.array(self._bands[0])
-
-    def band_value_list(self, band: int) -> list:
-        """The derivative estimate of band `band` (cut-off `cutoffs_hz[band]`), a list of floats."""
-        return self._bands[band][-1]
-
-    def band_value(self, band: int) -> np.ndarray:
-        return np.array(self._bands[band][-1])
+        """(order, n) the low-passes' outputs (a copy; the last is `value`)."""
+        return np.array(self._stages)
 
     @property
     def state_size(self) -> int:
-        return (len(self.cutoffs_hz) * self.order + 1) * self.n + 2
+        return (self.order + 1) * self.n + 2
 
     def state_values(self) -> list:
-        """The state `save` writes, as a list of floats: every band's stages, the last
-        sample, its time (nan: none yet) and `ready`."""
-        return [*chain.from_iterable(chain.from_iterable(self._bands)), *self._pos,
-                math.nan if self._t is None else self._t, float(self.ready)]
+        """The state `save` writes, as a list of floats: the stages, the last sample, its time
+        (nan: none yet) and `ready`."""
+        return [*chain.from_iterable(self._stages), *self._pos, math.nan if self._t is None else self._t,
+                float(self.ready)]
 
     def save(self, out) -> None:
         """Writes the filter's state into out (state_size,)."""
@@ -116,23 +104,21 @@ class FilteredDifferentiator:
     def load(self, v) -> None:
         """Restores the state written by `save`."""
         v = as_floats(v)
-        n, order = self.n, self.order
-        stages = [v[i * n:(i + 1) * n] for i in range(len(self.cutoffs_hz) * order)]
-        self._bands = [stages[b * order:(b + 1) * order] for b in range(len(self.cutoffs_hz))]
-        self.value_list = self._bands[0][-1]
-        k = len(stages) * n
+        n, k = self.n, self.order * self.n
+        self._stages = [v[i * n:(i + 1) * n] for i in range(self.order)]
+        self.value_list = self._stages[-1]
         self._pos = v[k:k + n]
         self._t = _nan_to_none(v[k + n])
         self.ready = v[k + n + 1] > 0.5
 
     def reset(self) -> None:
-        self._bands = [[[0.0] * self.n for _ in range(self.order)] for _ in self.cutoffs_hz]
-        self.value_list = self._bands[0][-1]
+        self._stages = [[0.0] * self.n for _ in range(self.order)]
+        self.value_list = self._stages[-1]
         self._t = None
         self.ready = False
 
     def update(self, t: float, p) -> np.ndarray:
-        """Feeds the sample p (n,) taken at time t; returns band 0's derivative estimate (a copy)."""
+        """Feeds the sample p (n,) taken at time t; returns the derivative estimate (a copy)."""
         self.push(t, as_floats(p))
         return self.value
 
@@ -145,71 +131,28 @@ class FilteredDifferentiator:
         h = float(t) - self._t
         if h <= 0.0:
             return self.value_list
-        # the backward difference, once for every band
-        u0 = [(pi - qi) / h for pi, qi in zip(p, self._pos)]
         if not self.ready:
-            self._bands = [[u0[:] for _ in range(self.order)] for _ in self.cutoffs_hz]
+            u = [(pi - qi) / h for pi, qi in zip(p, self._pos)]
+            self._stages = [u[:] for _ in range(self.order)]
             self.ready = True
         else:
-            bands = []
-            for stages, gains, cutoff in zip(self._bands, self._gains, self.cutoffs_hz):
-                ab = gains.get(h)
-                if ab is None:
-                    a = math.exp(-2.0 * math.pi * cutoff * h)
-                    ab = _remember(gains, h, (a, 1.0 - a))
-                a, b = ab
-                u = u0
-                out = []
-                for stage in stages:
-                    u = [s * a + b * ui for s, ui in zip(stage, u)]
-                    out.append(u)
-                bands.append(out)
-            self._bands = bands
-        self.value_list = self._bands[0][-1]
+            ab = self._gains.get(h)
+            if ab is None:
+                a = math.exp(-2.0 * math.pi * self.cutoff_hz * h)
+                ab = _remember(self._gains, h, (a, 1.0 - a))
+            a, b = ab
+            # the first stage takes the backward difference (p - position) / h
+            stages = self._stages
+            u = [s * a + b * ((pi - qi) / h) for s, pi, qi in zip(stages[0], p, self._pos)]
+            out = [u]
+            for stage in stages[1:]:
+                u = [s * a + b * ui for s, ui in zip(stage, u)]
+                out.append(u)
+            self._stages = out
+        self.value_list = self._stages[-1]
         self._pos = p[:self.n]
         self._t = float(t)
         return self.value_list
-
-
-# Bands of `FootVelocity`.
-PHASE_BAND, PREDICTOR_BAND = 0, 1
-
-
-class FootVelocity(FilteredDifferentiator):
-    """The feet's (lx, ly, rx, ry) velocities, differentiated once per sample and low-passed at
-    two bandwidths, one per consumer:
-
-    - `phase` (cut-off `phase_cutoff_hz`, 12 Hz by default): the phase detector's foot speeds,
-      fast so that lift-off and landing are seen early;
-    - `predictor` (cut-off `predictor_cutoff_hz`, 8 Hz by default): the swing foot's velocity
-      in the predictor (model (4)), smoother, so that the detector's noise does not enter (4).
-
-    Why two bandwidths (measured, sim-velocity seed 0, `pbdr predict`): one band at 8 Hz lowers the
-    phase agreement with the truth from 96.7 % to 92.7 % (lift-off seen later) and Table II's
-    phase-aware T = 0.3 s position error from 2.75 to 3.11 cm; one band at 12 Hz for both
-    is neutral on Table II but see EstimatorConfig.velocity_cutoff_hz for the closed loop.
-    """
-
-    def __init__(self, phase_cutoff_hz: float, predictor_cutoff_hz: float, order: int = 2):
-        super().__init__(4, (phase_cutoff_hz, predictor_cutoff_hz), order)
-
-    @property
-    def phase_list(self) -> list:
-        """(4,) the velocities for the phase detector, a list of floats (read only)."""
-        return self._bands[PHASE_BAND][-1]
-
-    @property
-    def predictor_list(self) -> list:
-        """(4,) the velocities for the predictor, a list of floats (read only)."""
-        return self._bands[PREDICTOR_BAND][-1]
-
-    @property
-    def phase(self) -> np.ndarray:
-        return np.array(self.phase_list)
-
-    @property
-    def predictor(self) -> np.ndarray:
-        return np.array(self.predictor_list)
 
 
 class PolynomialDifferentiator:

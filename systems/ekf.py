@@ -10,6 +10,7 @@ against the matrix form (lipm.discretize, an explicit inverse).
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 from systems import lipm
 from systems.lipm import TH, THD, DancerParams
@@ -90,7 +91,11 @@ class LipmEkf:
         np.add(P, self.R, out=self.S)
         Wt = self._Wt
         Kt = Wt[6:]
-        Kt[...] = np.linalg.solve(self.S, P)  # K^T = S^-1 P (P and S symmetric)
+        # K^T = S^-1 P (P and S symmetric): LAPACK's dgesv, the routine behind np.linalg.solve
+        # without its per-call wrapper (same result, a third of the cost on 6x6)
+        _, _, Kt[...], info = lapack.dgesv(self.S, P)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"P + R is singular (dgesv info {info})")
         np.subtract(self._I, Kt, out=Wt[:6])
         dx = self.innovation.dot(Kt).tolist()  # K innovation
         self._D[:6, :6] = P

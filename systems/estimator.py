@@ -9,8 +9,8 @@ sensor sample or estimator period:
 - `systems.differentiators`: the waist's velocity pseudo-measurements (`velocity_method`:
   "kalman", a constant-acceleration Kalman filter per axis, no lag at constant acceleration;
   "filtered", cascaded first-order low-passes at `velocity_cutoff_hz`; "polyfit", a causal
-  least-squares parabola) and `FootVelocity`, the feet's velocities (one differentiation, a
-  fast band for the phase detector and a smooth one for the predictor).
+  least-squares parabola) and the feet's velocities (`phase_cutoff_hz`; one differentiation
+  read by the phase detector and the predictor).
 - `systems.phase.PhaseDetector`: single or double support, and on which foot.
 - `systems.ekf.LipmEkf`: in single support, the EKF on model (4) in the support foot's CoP
   frame. The CoP is the stance foot's measured position (low-passed); p_s the measured swing
@@ -56,8 +56,8 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from systems import lipm
-from systems.differentiators import (FilteredDifferentiator, FootVelocity, KalmanDifferentiator,
-                                     PolynomialDifferentiator, as_floats)
+from systems.differentiators import (FilteredDifferentiator, KalmanDifferentiator, PolynomialDifferentiator,
+                                     as_floats)
 from systems.ekf import LipmEkf
 from systems.gating import GATE_SIZE, InnovationGate
 from systems.lipm import TH, THD, XD, YD, DancerParams, X, Y, unwrap_near_float
@@ -65,8 +65,7 @@ from systems.phase import DETECTOR_ORDER, LEFT, PhaseDetector
 from systems.predictor import constant_velocity_rows, single_support_rows
 from systems.state_vector import FloatWriter, VectorLayout
 
-# Stages of the waist's "filtered" differentiation and of the feet's (`FootVelocity`, the
-# phase detector's order).
+# Stages of the waist's "filtered" differentiation and of the feet's (the phase detector's order).
 WAIST_DIFF_ORDER = 2
 FOOT_DIFF_ORDER = DETECTOR_ORDER
 PREDICTORS = ("paper", "phase_aware")
@@ -85,15 +84,20 @@ class EstimatorConfig:
     measurement_std: List[float] = dataclasses.field(
         default_factory=lambda: [0.003, 0.03, 0.003, 0.03, 1.0, 10.0]
     )  # same units as process_std
-    # Filtered differentiation of measured positions (two cascaded first-order low-passes):
-    # the swing foot's velocity in the predictor, and the waist's if velocity_method is "filtered".
+    # Filtered differentiation of the waist's measured pose if velocity_method is "filtered"
+    # (two cascaded first-order low-passes).
     velocity_cutoff_hz: float = 8.0
-    # The same for the phase detector's foot speeds. With 0.2 mm foot noise a still foot's
-    # speed stays below 0.022 m/s (99.9 %) at 12 Hz, with ~23 ms of lag (8 Hz: 0.012 m/s, 40 ms;
-    # 20 Hz: 0.04 m/s, 16 ms). Chosen on seeds 1-5: 20 Hz agrees best with the truth (0.947)
-    # but the loop is worse (max error 0.8-1.05 cm against 0.4-0.56 cm at 8-12 Hz): landing
-    # seen late keeps (4) on into the first part of the weight transfer, which predicts it
-    # better than the double support's constant velocity.
+    # The same for the feet, differentiated once for both their readers: the phase detector's
+    # foot speeds and the swing foot's velocity in the predictor (model (4)). With 0.2 mm foot
+    # noise a still foot's speed stays below 0.022 m/s (99.9 %) at 12 Hz, with ~23 ms of lag
+    # (8 Hz: 0.012 m/s, 40 ms; 20 Hz: 0.04 m/s, 16 ms). Chosen on seeds 1-5: 20 Hz agrees best
+    # with the truth (0.947) but the loop is worse (max error 0.8-1.05 cm against 0.4-0.56 cm
+    # at 8-12 Hz): landing seen late keeps (4) on into the first part of the weight transfer,
+    # which predicts it better than the double support's constant velocity. The predictor's
+    # swing-foot velocity at 12 Hz too (rather than a separate 8 Hz differentiation), measured
+    # on seeds 0-9, 20 s: sim-velocity RMS error after 2 s 1.16 against 1.22 mm, worst 5.5
+    # against 11.2 mm; sim-acceleration 1.66 against 1.79 mm, worst 14.6 against 20.8 mm;
+    # Table II (seed 0) 0.38 / 1.82 / 5.56 cm against 0.38 / 1.84 / 5.60 cm.
     phase_cutoff_hz: float = 12.0
     # Velocity pseudo-measurements of the waist: "filtered" (above), "polyfit" (causal
     # least-squares parabola through the last velocity_window samples, no lag at constant
@@ -242,7 +246,8 @@ class EstimatorCore:
         self.ekf = LipmEkf(self.params, self.dt, Q, self.R)
         self._step_model = lipm.affine_step(self.dt, self.params)
         self.phase = PhaseDetector.from_config(est, LEFT)
-        self.foot_velocity = FootVelocity(est.phase_cutoff_hz, est.velocity_cutoff_hz, FOOT_DIFF_ORDER)
+        # the feet's velocities: the phase detector's speeds and the predictor's swing foot
+        self.foot_velocity = FilteredDifferentiator(4, est.phase_cutoff_hz, FOOT_DIFF_ORDER)
         self.velocity_method = est.velocity_method
         self.waist_diff = waist_differentiator(est)
         self.compensate_latency = bool(est.compensate_latency)
@@ -256,7 +261,8 @@ class EstimatorCore:
             ("phase", self.phase.state_size), ("waist_diff", self.waist_diff.state_size),
             ("foot_velocity", self.foot_velocity.state_size), ("gate", GATE_SIZE),
             ("predicted_target", 3 * n), ("current_target", 3), ("estimated_state", 6), ("estimated_phase", 2),
-            ("prediction_time", 2), ("predicted_states", 6 * n), ("baseline_states", 6 * n if self.keep_baseline else 0),
+            ("prediction_time", 2), ("predicted_states", 6 * n),
+            ("baseline_states", 6 * n if self.keep_baseline else 0),
         ])
         self._s = self.layout.zeros()
         L = self.layout.slices
@@ -527,9 +533,7 @@ class EstimatorCore:
             heading = waist_pose[2]
         self._waist = waist = [waist_pose[0], waist_pose[1], heading]
         self._feet = feet = feet[:4]
-        fv = self.foot_velocity
-        fv.push(ts, feet)
-        self.phase.update(ts, feet, fv.phase_list)
+        self.phase.update(ts, feet, self.foot_velocity.push(ts, feet))
         prev_t = self.waist_diff.last_time
         v = self.waist_diff.push(ts, waist)
         if not self._flags[0] > 0.5:
@@ -564,7 +568,7 @@ class EstimatorCore:
             x = self._x
             xc = [x[0] - cx, x[1], x[2] - cy, x[3], x[4], x[5]]
             i = 2 * det.swing
-            vx, vy = self.foot_velocity.predictor_list[i:i + 2]
+            vx, vy = self.foot_velocity.value_list[i:i + 2]
             sx, sy = self._swing_prev[0] - cx, self._swing_prev[1] - cy
             if lead > 0.0:
                 # (4) over the latency first, the swing foot held where it is measured

@@ -4,7 +4,7 @@ on velocity thresholds").
 Never reads truth: the inputs are the measured floor positions of the two feet at the sensor's
 sample times and their horizontal velocities (a filtered differentiation of the same samples,
 `systems.differentiators`, which the caller owns: the estimator differentiates the feet once for
-the detector and the predictor, `FootVelocity`). A foot starts swinging when its speed exceeds
+the detector and the predictor). A foot starts swinging when its speed exceeds
 `estimator.swing_speed_on_mps` and lands when it falls below `swing_speed_off_mps`
 (hysteresis). Exactly one foot swinging: single support on the other foot. No foot swinging
 (or, transiently, both): double support; the support foot reported then is the foot that
@@ -30,7 +30,7 @@ from systems.differentiators import FilteredDifferentiator, as_floats
 
 LEFT, RIGHT = 0, 1
 # Cascaded first-order stages of the feet's differentiator (`detect_phases`; the estimator's
-# `FootVelocity` uses the same order). With the default 3 mm foot noise
+# uses the same order). With the default 3 mm foot noise
 # at 100 Hz a first-order 8 Hz dirty derivative has 0.13 m/s of noise per axis (the 2D speed
 # of a still foot exceeds 0.25 m/s on 17 % of the samples); two stages bring it to 0.05 m/s.
 DETECTOR_ORDER = 2

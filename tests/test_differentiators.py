@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 
-from systems.differentiators import (FilteredDifferentiator, FootVelocity, KalmanDifferentiator,
-                                     PolynomialDifferentiator)
+from systems.differentiators import FilteredDifferentiator, KalmanDifferentiator, PolynomialDifferentiator
 
 
 class RefFiltered:
@@ -171,28 +170,6 @@ def test_differentiators_match_their_matrix_forms():
             np.testing.assert_allclose(fast.smoothed, ref.smoothed, rtol=0, atol=1e-12)
 
 
-
-
-def test_foot_velocity_is_one_difference_in_two_bands():
-    """FootVelocity's bands equal two separate differentiators at the two cut-offs, bit for bit,
-    and its state (both bands) round-trips."""
-    rng = np.random.default_rng(2)
-    t = np.cumsum(rng.uniform(0.008, 0.012, 300))
-    p = np.column_stack([np.sin(2 * t), 0.3 * t, np.cos(3 * t), -t**2]) + 2e-4 * rng.standard_normal((300, 4))
-    fv, fast, slow = FootVelocity(12.0, 8.0, 2), FilteredDifferentiator(4, 12.0, 2), FilteredDifferentiator(4, 8.0, 2)
-    for k in range(150):
-        fv.push(t[k], p[k].tolist())
-        fast.push(t[k], p[k].tolist())
-        slow.push(t[k], p[k].tolist())
-        assert fv.phase_list == fast.value_list and fv.predictor_list == slow.value_list
-    assert fv.last_time == t[149] and fv.ready
-    other = FootVelocity(12.0, 8.0, 2)
-    other.load(fv.state_values())
-    for k in range(150, 300):
-        fv.push(t[k], p[k].tolist())
-        other.push(t[k], p[k].tolist())
-    assert other.state_values() == fv.state_values()
-    np.testing.assert_array_equal(other.predictor, fv.predictor)
 
 
 def test_last_time_is_the_last_sample_time():

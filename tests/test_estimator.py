@@ -73,7 +73,7 @@ def test_core_prediction_in_single_support_is_the_rollout_of_its_estimate(config
             det = core.phase
             x_cop = lipm.world_to_cop(core.estimated_state, core.cop)
             swing = meas["feet"][k, 2 * det.swing:2 * det.swing + 2] - core.cop
-            v_s = core.foot_velocity.predictor[2 * det.swing:2 * det.swing + 2]
+            v_s = core.foot_velocity.value[2 * det.swing:2 * det.swing + 2]
             # latency compensation: the tick at the sample time is 1 ms before the
             # controller's (controller.offset_s - estimator.offset_s); (4) over it first, the
             # swing foot held, then the N steps

@@ -1,8 +1,8 @@
 """The estimator's float-arithmetic code against straightforward matrix-form references.
 
-systems/phase.py, systems/gating.py, systems/differentiators.py and systems/estimator.py step their few numbers in Python
-floats (numpy calls on 2-6 element arrays cost more than the arithmetic). The references here
-are the same algorithms written plainly on numpy arrays (as before that rewrite): per-axis
+systems/phase.py, systems/gating.py, systems/differentiators.py and systems/estimator.py step
+their few numbers in Python floats (numpy calls on 2-6 element arrays cost more than the
+arithmetic). The references here are the same algorithms written plainly on numpy arrays: per-axis
 x <- F x, P <- F P F^T + q G Kalman filters, cascaded low-passes, the phase detector on arrays,
 the outlier gate, the EKF with `lipm.discretize` and the textbook Joseph update, the predictor
 with `lipm.rollout` / `lipm.step` and `lipm.tracked_frame`. Outputs must agree to rounding.
@@ -173,7 +173,7 @@ class RefCore:
         self.lowpass_cutoff_hz = est.lowpass_cutoff_hz
         self.phase = RefDetector(est.swing_speed_on_mps, est.swing_speed_off_mps, est.phase_cutoff_hz,
                                  est.lift_off_displacement_m, est.lift_off_from_rhythm)
-        self.feet_diff = RefFiltered(4, est.velocity_cutoff_hz, 2)
+        self.feet_diff = RefFiltered(4, est.phase_cutoff_hz, 2)  # the feet's velocities for the predictor
         self.kalman = est.velocity_method == "kalman"
         if self.kalman:
             jerk, noise = np.array(est.pose_filter_jerk_std), np.array(est.pose_filter_noise_std)

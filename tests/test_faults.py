@@ -1,6 +1,6 @@
-"""Issue 8: injected sensor and controller faults. The pure fault functions, the estimator's
-gate and coasting, the MPC's fallback, and one short closed-loop run per fault (zero bound
-violations, finite logs, recovery within the stated bound)."""
+"""Injected sensor and controller faults. The pure fault functions, the estimator's gate and
+coasting (systems/gating.py), the MPC's fallback, and one short closed-loop run per fault
+(zero bound violations, finite logs, recovery within the stated bound)."""
 
 import dataclasses
 import math

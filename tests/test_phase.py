@@ -91,8 +91,9 @@ def test_phase_detector_on_the_leader(noise):
 
 
 def test_phase_detector_agrees_95_percent_with_the_leader():
-    """The issue's target. Speed thresholds alone reached 0.925-0.933 (lift-off seen ~4 samples
-    late: the swing foot starts from rest on a minimum-jerk profile); the lift-off from the
+    """The detector's target: 95 % agreement with the truth. Speed thresholds alone reach
+    0.925-0.933 (lift-off seen ~4 samples late: the swing foot starts from rest on a
+    minimum-jerk profile); the lift-off from the
     learned rhythm of the double supports brings it to 0.962-0.968 with sensor noise (seeds
     1-5; `pbdr predict --scenario sim-velocity`: 0.967 on seed 0, 0.966 on seed 7)."""
     ds, sup, tds, tsup, _ = _leader_phases(seed=1, noise=True)

@@ -58,5 +58,5 @@ def test_float_rows_equal_the_array_forms_and_tracked_frames():
                                lipm.tracked_frame(states[:, [0, 2]], states[:, 4], 0.3), rtol=0, atol=1e-12)
     rows, targets = [], []
     constant_velocity_rows([1.0, 2.0, 3.0], [0.1, -0.2, 0.3], 0.01, 5, rows, targets, 0.3)
-    np.testing.assert_array_equal(np.reshape(rows, (5, 6)),
-                                  predict_constant_velocity([1.0, 2.0, 3.0], [0.1, -0.2, 0.3], 0.01, 5, np.zeros((5, 6))))
+    cv = predict_constant_velocity([1.0, 2.0, 3.0], [0.1, -0.2, 0.3], 0.01, 5, np.zeros((5, 6)))
+    np.testing.assert_array_equal(np.reshape(rows, (5, 6)), cv)
