@@ -1,5 +1,7 @@
-"""DancerEstimator: EKF consistency, re-initialisation, predictor vs brute force, the block vs
-the pure core, and the prediction analysis (Table I / Table II machinery)."""
+"""EstimatorCore and DancerEstimator: the prediction is the rollout of the estimate,
+re-initialisation at a support switch, the EKF's switch-on option, the block vs the pure core
+(every port, prediction times), latency compensation, and the prediction analysis (Table I /
+Table II machinery). The EKF, predictor, gate and differentiators have their own test files."""
 
 import dataclasses
 import json
@@ -9,7 +11,6 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from scipy.stats import chi2
 
 from analysis.prediction import (
     evaluate_prediction,
@@ -21,7 +22,7 @@ from analysis.prediction import (
 from diagrams.params import estimator_params
 from diagrams.scenario import load_scenario
 from systems import lipm
-from systems.estimator import OUTPUTS, DancerEstimator, EstimatorCore, run_core
+from systems.estimator import DancerEstimator, EstimatorCore, run_core
 from systems.lrf import sample_motion
 from systems.phase import PhaseDetector
 
