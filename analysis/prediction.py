@@ -560,9 +560,10 @@ def predict_motion(config, motion, horizons, sensor_noise=True, predictor=None):
         run_config = _with(run_config, estimator={"predictor": predictor})
     run = simulate_estimation(run_config, motion=as_leader_motion(motion, config.dancer.z_c),
                               N=max(n_max, config.controller.N))
-    # One row per prediction from a new sample: the first period after each sample.
+    # One row per prediction from a new sample (the first period after each sample; both
+    # predictions made from it, not coasting).
     pt = run["prediction_time"]
-    keep = np.isfinite(pt)
+    keep = np.isfinite(pt) & (np.abs(pt - run["baseline_time"]) < 1e-9)
     keep[1:] &= pt[1:] != pt[:-1]
     run = {k: v[keep] for k, v in run.items()}
     sample_t = run["prediction_time"]

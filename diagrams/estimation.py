@@ -87,9 +87,11 @@ def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion
 
     Returns:
         dict of arrays, one row per estimator period (each row is the estimator's output
-        after its latest update): "t" (M,), "prediction_time" (M,) the sample time the
-        predictions start from, "predicted_states" and "baseline_states" (M, N, 6) in W
-        (row j at prediction_time + (j + 1) dt), "estimated_state" (M, 6),
+        after its latest update): "t" (M,), "prediction_time" (M,) the time the predicted
+        states start from and "baseline_time" (M,) the baseline's (both the last accepted
+        sample's time, unless the estimator coasts; NaN before the first sample),
+        "predicted_states" (row j at prediction_time + (j + 1) dt) and "baseline_states"
+        (row j at baseline_time + (j + 1) dt), (M, N, 6) in W, "estimated_state" (M, 6),
         "double_support" (M,) bool, "support" (M,) int.
     """
     diagram, handles = build_estimation_diagram(config, motion=motion, N=N)
@@ -108,6 +110,7 @@ def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion
     return {
         "t": t,
         "prediction_time": rows["prediction_time"][:, 0],
+        "baseline_time": rows["prediction_time"][:, 1],
         "predicted_states": rows["predicted_states"].reshape(len(t), n, 6),
         "baseline_states": rows["baseline_states"].reshape(len(t), n, 6),
         "estimated_state": rows["estimated_state"],

@@ -7,12 +7,14 @@ return what its `add_*` helper takes. Units change here where the files use degr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from diagrams import recorded
 from diagrams.scenario import ScenarioConfig
+from systems.estimator import EstimatorParams
 from systems.follower_base import CONTROLLER_FAULTS, ControllerParams, FaultWindow
 from systems.mpc_qp import KinematicBounds
 from systems.omnibase import command_kind_of_controller
@@ -58,9 +60,19 @@ def base_params(config: ScenarioConfig, leader_motion=None) -> dict:
                 servo_lag_s=config.robot.servo_lag_s, initial_pose=pose)
 
 
-def estimator_params(config: ScenarioConfig):
-    """The argument of `systems.estimator.add_estimator` (besides the builder)."""
-    return config
+def estimator_params(config: ScenarioConfig, *, N: int = None, keep_baseline: bool = False) -> EstimatorParams:
+    """The argument of `systems.estimator.add_estimator` (besides the builder).
+
+    Args:
+        config: the scenario.
+        N: predictor steps (default controller.N: what the MPC reads).
+        keep_baseline: also predict the constant-velocity baseline (for Table II).
+    """
+    return EstimatorParams(
+        dancer=dataclasses.replace(config.dancer), settings=config.estimator,
+        period_s=config.controller.dt, N=config.controller.N if N is None else int(N), d=config.controller.d,
+        sensor_period_s=config.sensor.period_s, sensor_offset_s=config.sensor.offset_s,
+        controller_delay_s=config.controller.offset_s - config.estimator.offset_s, keep_baseline=keep_baseline)
 
 
 def controller_params(config: ScenarioConfig) -> ControllerParams:
