@@ -87,7 +87,6 @@ def test_layers_run_one_way():
     assert layer_violations() == []
 
 
-@pytest.mark.xfail(strict=True, reason="private reads remain in the estimator and the benchmark")
 def test_no_module_reads_another_objects_underscore_names():
     assert private_reads() == []
 

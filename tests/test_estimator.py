@@ -267,7 +267,7 @@ CMU = __import__("pathlib").Path(__file__).resolve().parents[1] / ".." / "shared
 @pytest.mark.skipif(not (CMU / "salsa_leader_cmu60_14_100hz.csv").is_file(), reason="shared CMU data not present")
 def test_run_predict_on_a_recorded_trajectory(tmp_path, config):
     from analysis.prediction import motion_from_trajectory
-    from analysis.trajectory_csv import read_trajectory_csv
+    from diagrams.trajectory_csv import read_trajectory_csv
 
     path = CMU / "salsa_leader_cmu60_14_100hz.csv"
     motion = motion_from_trajectory(read_trajectory_csv(path))
