@@ -22,7 +22,7 @@ from systems.follower_base import STATE_SIZE, ControllerParams, FaultWindow, Fol
 from systems.lipm import wrap_angle
 from systems.mpc_qp import AffineUpdate, MpcQp
 from systems.omnibase import command_kind_of_controller
-from systems.qp_backends import FailingBackend, ProgramVectors, QpBackend, RetryBackend, backend_for
+from systems.qp_backends import FailingBackend, ProgramVectors, QpBackend, backend_for
 
 # FollowerMpc's own entries in the memory group, after STATE_SIZE: the last QP solution ubar
 # (3N) and how many of its commands have been applied since (1). On a failed solve the next
@@ -131,7 +131,6 @@ class FollowerMpc(FollowerBase):
     """
 
     def __init__(self, params: ControllerParams, make_backend=None):
-        params = _params_of(params)
         if params.kind == "reactive":
             raise ValueError("controller kind 'reactive' is ReactiveFollower, not FollowerMpc")
         qp = build_qp(params)
@@ -373,47 +372,6 @@ class FollowerMpc(FollowerBase):
         result = self._backend.solve(h, lo, up)
         return result.x, result.solved, result.iterations
 
-    # --- Transitional: tests/test_faults.py and tests/test_properties.py set
-    # `force_solver_failure`, and tests/test_faults.py reaches into
-    # the solver (`_solver`, `_options`, `_retry`); delete these once it composes
-    # `qp_backends.FailingBackend` / `DrakeBackend` itself (`make_backend=`). -------------
-
-    def _retry_stage(self):
-        backend = self._backend
-        while not isinstance(backend, RetryBackend):
-            backend = backend.inner
-        return backend
-
-    @property
-    def force_solver_failure(self) -> bool:
-        return self._backend is not self.__dict__.get("_unforced_backend", self._backend)
-
-    @force_solver_failure.setter
-    def force_solver_failure(self, on: bool) -> None:
-        unforced = self.__dict__.setdefault("_unforced_backend", self._backend)
-        self._backend = (FailingBackend(unforced, [FaultWindow("solver_fail", 0.0, 1.0)], lambda: 0.0)
-                         if on else unforced)
-
-    @property
-    def _solver(self):
-        return self._retry_stage().primary.solver
-
-    @property
-    def _options(self):
-        return self._retry_stage().primary.options
-
-    @_options.setter
-    def _options(self, options) -> None:
-        self._retry_stage().primary.options = options
-
-    @property
-    def _retry(self):
-        return self._retry_stage().retry
-
-    @_retry.setter
-    def _retry(self, retry) -> None:
-        self._retry_stage().retry = retry
-
 
 def first_command_rows(A):
     """Rows of A that involve u_k (the first 3 columns) alone, one per constraint type and
@@ -443,33 +401,3 @@ def add_controller(builder, params: ControllerParams):
 
         return builder.AddSystem(ReactiveFollower(params))
     return builder.AddSystem(FollowerMpc(params))
-
-
-# --- Transitional: callers outside the MPC's files (tests/test_faults.py,
-# tests/test_properties.py) still build FollowerMpc from a whole ScenarioConfig; delete
-# this function (and its call in FollowerMpc.__init__) once they use
-# `diagrams.params.controller_params`. ----------------------------------------------------
-
-def _params_of(params) -> ControllerParams:
-    """`params` itself, or the ControllerParams of a ScenarioConfig (a copy of
-    `diagrams.params.controller_params`, which systems/ cannot import)."""
-    if isinstance(params, ControllerParams):
-        return params
-    from systems.follower_base import CONTROLLER_FAULTS
-    from systems.mpc_qp import KinematicBounds
-
-    c = params.controller
-
-    def si(values):
-        v = np.array(values, dtype=float)
-        v[2] = math.radians(v[2])
-        return v
-
-    faults = tuple(FaultWindow(f.kind, float(f.start_s), float(f.duration_s))
-                   for f in params.sensor.faults if f.kind in CONTROLLER_FAULTS)
-    return ControllerParams(kind=c.kind, N=int(c.N), dt=float(c.dt),
-                            bounds=KinematicBounds(si(c.v_max), si(c.a_max), si(c.j_max), bool(c.use_jerk)),
-                            weight_scale=float(c.weight_scale), weight_decay=float(c.weight_decay),
-                            accel_cost=float(c.accel_cost), solver=c.solver,
-                            velocity_state=c.velocity_state, offset_s=float(c.offset_s),
-                            control_start_s=float(params.sim.control_start_s), faults=faults)

@@ -513,11 +513,3 @@ class AffineUpdate:
         if not np.allclose(B_lo, B_up, rtol=0.0, atol=1e-12) or np.any(h0 != 0.0):
             raise AssertionError("constraint bounds or h not of the expected affine form")
         return AffineUpdate(H_target, H_state, lo0, up0, B_lo)
-
-
-# --- Transitional names, for callers outside the MPC's files (analysis/metrics.py,
-# analysis/figures.py) until they use systems.omnibase's; delete on merge. -----------------
-from systems.omnibase import command_kind_of_controller as formulation_of_kind  # noqa: E402,F401
-
-VELOCITY = VELOCITY_COMMAND
-ACCELERATION = ACCELERATION_COMMAND

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from analysis.fault_matrix import CASES, EXP, SIM, FaultCase, configure, run_case, run_log
+from diagrams import params
 from diagrams.scenario import FaultConfig, ScenarioError, load_scenario
 from diagrams.params import estimator_params
 from systems import faults, gating
@@ -16,7 +17,9 @@ from systems.estimator import EstimatorCore
 from systems.leader import generate_leader_motion
 from systems.lrf import sample_motion
 from systems.lrf_scan import DEFAULT_SCANNER
+from systems.follower_base import FaultWindow
 from systems.mpc import FollowerMpc
+from systems.qp_backends import OSQP_SETTINGS, DrakeBackend, FailingBackend, backend_for
 from systems.perception import drop_isolated_returns
 
 
@@ -169,11 +172,11 @@ def test_gate_accepts_a_persistent_jump_after_a_bounded_time():
 # The MPC: infeasible starts, failed solves, NaN targets
 
 
-def mpc(scenario="sim-velocity", **controller):
+def mpc(scenario="sim-velocity", backend=None, **controller):
     config = load_scenario(scenario)
     for k, v in controller.items():
         setattr(config.controller, k, v)
-    return FollowerMpc(config), config
+    return FollowerMpc(params.controller_params(config), make_backend=backend), config
 
 
 def rate_ok(qp, u, u1, u2, v=None):
@@ -223,14 +226,17 @@ def test_metrics_count_a_braking_start_outside_the_bounds_as_velocity_violations
 
 
 def test_mpc_falls_back_on_solver_failure_and_on_nan_targets():
+    def failing(program, N):  # every answer reported failed
+        return FailingBackend(backend_for("osqp_persistent", program, N),
+                              [FaultWindow("solver_fail", 0.0, 1.0)], lambda: 0.0)
+
+    failed, _ = mpc(backend=failing)
     ctrl, config = mpc()
     n = config.controller.N
     u1 = np.array([0.3, -0.2, 0.4])
     u2 = u1 - 0.01
     far = np.tile([2.0, 1.0, 1.0], n)  # constrained: the solver runs
-    ctrl.force_solver_failure = True
-    u, status, _, _ = ctrl.step(far, np.zeros(3), u1, u1, u2)
-    ctrl.force_solver_failure = False
+    u, status, _, _ = failed.step(far, np.zeros(3), u1, u1, u2)
     assert status == 1 and rate_ok(ctrl.qp, u, u1, u2)
     assert np.all(np.abs(u) <= np.abs(u1))  # braking
     for bad in (np.full(3 * n, np.nan), np.where(np.arange(3 * n) == 4, np.inf, far)):
@@ -238,15 +244,9 @@ def test_mpc_falls_back_on_solver_failure_and_on_nan_targets():
         assert status == 1 and np.isfinite(u).all() and rate_ok(ctrl.qp, u, u1, u2)
 
 
-def test_mpc_falls_back_when_osqp_hits_its_iteration_limit(monkeypatch):
-    """The real path: OSQP capped at 1 iteration, the Clarabel retry failing too."""
-    ctrl, config = mpc(solver="osqp")
-    from pydrake.solvers import SolverOptions
-
-    options = SolverOptions()
-    options.SetOption(ctrl._solver.id(), "max_iter", 1)
-    ctrl._options = options
-    monkeypatch.setattr(ctrl, "_retry", None)
+def test_mpc_falls_back_when_osqp_hits_its_iteration_limit():
+    """The real path: Drake's OSQP capped at 1 iteration, no Clarabel retry."""
+    ctrl, config = mpc(backend=lambda program, N: DrakeBackend.osqp(program, dict(OSQP_SETTINGS, max_iter=1)))
     n = config.controller.N
     u1 = np.array([0.3, -0.2, 0.4])
     u, status, iterations, _ = ctrl.step(np.tile([2.0, 1.0, 1.0], n), np.zeros(3), u1, u1, u1)

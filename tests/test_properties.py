@@ -13,11 +13,14 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
+from diagrams import params
 from diagrams.scenario import load_scenario
 from systems import lipm
 from diagrams.params import estimator_params
 from systems.estimator import EstimatorCore
+from systems.follower_base import FaultWindow
 from systems.mpc import FollowerMpc
+from systems.qp_backends import FailingBackend, backend_for
 
 SETTINGS = dict(deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 TOL = 1e-6
@@ -33,10 +36,17 @@ def _config(kind, use_jerk):
 _CONTROLLERS = {}
 
 
-def controller(kind, use_jerk):
-    key = (kind, use_jerk)
+def _failing(program, N):
+    """The controller's backend with every answer reported failed."""
+    return FailingBackend(backend_for("osqp_persistent", program, N), [FaultWindow("solver_fail", 0.0, 1.0)],
+                          lambda: 0.0)
+
+
+def controller(kind, use_jerk, fail=False):
+    key = (kind, use_jerk, fail)
     if key not in _CONTROLLERS:
-        _CONTROLLERS[key] = FollowerMpc(_config(kind, use_jerk))
+        _CONTROLLERS[key] = FollowerMpc(params.controller_params(_config(kind, use_jerk)),
+                                        make_backend=_failing if fail else None)
     return _CONTROLLERS[key]
 
 
@@ -70,7 +80,7 @@ def test_command_satisfies_every_bound_on_u_k(kind, use_jerk, target_scale, targ
     random u_{k-1}, u_{k-2} (rate up to 1.2 x its bound), NaN targets, forced solver failures:
     u_k is finite; inside every bound on u_k where they leave a u_k; else inside the rate
     bounds (acceleration, jerk) and braking towards the velocity bound."""
-    ctrl = controller(kind, use_jerk)
+    ctrl = controller(kind, use_jerk, fail)
     qp = ctrl.qp
     b, dt, N = qp.bounds, qp.dt, qp.N
     if kind == "velocity":
@@ -84,11 +94,7 @@ def test_command_satisfies_every_bound_on_u_k(kind, use_jerk, target_scale, targ
     tgt = np.tile(pose + target * target_scale, N)
     if nan_target:
         tgt[::7] = np.nan
-    ctrl.force_solver_failure = fail
-    try:
-        u, status, _, _ = ctrl.step(tgt, pose, v, u1, u2)
-    finally:
-        ctrl.force_solver_failure = False
+    u, status, _, _ = ctrl.step(tgt, pose, v, u1, u2)
     assert np.isfinite(u).all()
     if nan_target or fail:
         assert status == 1
