@@ -28,29 +28,37 @@ from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
 
 
-def latency_metrics(arrivals, control_start_s: float, period_s: float, duration_s: float) -> dict:
+def latency_metrics(arrivals, wall_start: float, control_start_s: float, period_s: float,
+                    duration_s: float) -> dict:
     """The HIL timing keys of metrics.json from the world's record of command arrivals.
 
+    The latency of a command is its arrival's wall time less the wall time of the sample it
+    answers, wall_start + its sample time: the world's clock is paced to the wall from
+    wall_start (late samples under load only make the latency look longer).
+
     Args:
-        arrivals: (measurement_time_s, arrival_time_s) per command received.
+        arrivals: (measurement_time_s, arrival_time_s, arrival_wall_s) per command received.
+        wall_start: wall time (time.time()) of the world's simulated time 0.
         control_start_s: commands before it are not scored.
         period_s: the control period.
         duration_s: the run's length.
     """
-    a = np.array([(m, t) for m, t in arrivals if np.isfinite(m) and t >= control_start_s], dtype=float)
-    latency_ms = 1000.0 * (a[:, 1] - a[:, 0]) if a.size else np.zeros(0)
+    a = np.array([row for row in arrivals if np.isfinite(row[0]) and row[1] >= control_start_s], dtype=float)
+    latency_ms = 1000.0 * (a[:, 2] - wall_start - a[:, 0]) if a.size else np.zeros(0)
     first = int(np.ceil(control_start_s / period_s - 1e-9))
     last = int(np.floor(duration_s / period_s + 1e-9)) - 1
     periods = np.arange(first, last)
     got = np.zeros(len(periods), dtype=bool)
     if a.size:
-        k = np.floor(a[:, 1] / period_s + 1e-9).astype(int) - first
-        got[k[(k >= 0) & (k < len(periods))]] = True
+        k = np.floor(a[:, 0] / period_s + 1e-9).astype(int) - first  # the period of the sample answered
+        on_time = latency_ms < 1000.0 * period_s
+        got[k[on_time & (k >= 0) & (k < len(periods))]] = True
     return {
         "command_latency_ms_p50": float(np.percentile(latency_ms, 50)) if latency_ms.size else None,
         "command_latency_ms_p99": float(np.percentile(latency_ms, 99)) if latency_ms.size else None,
         "command_latency_ms_max": float(np.max(latency_ms)) if latency_ms.size else None,
         "commands_received": int(len(a)),
+        # control periods whose sample no command answered within the period
         "missed_periods": int(np.sum(~got)),
         "scored_periods": int(len(periods)),
     }
@@ -58,22 +66,21 @@ def latency_metrics(arrivals, control_start_s: float, period_s: float, duration_
 
 def _join(world: dict, follower: dict, period_s: float) -> dict:
     """The world's log with the follower's signals on the world's samples (both log at the
-    control period from the same start)."""
+    control period from the same start). `command` is what the follower sent (what its
+    bounds apply to, as in `pbdr simulate`); `applied_command` what the base was given."""
     log = {k: v for k, v in world.items() if k not in ("wall_start", "steps")}
+    log["applied_command"] = log.pop("command")
     k_world = np.round(world["t"] / period_s).astype(int)
     k_follower = np.round(follower["t"] / period_s).astype(int)
     index = {k: i for i, k in enumerate(k_follower)}
     rows = np.array([index.get(k, -1) for k in k_world])
+    ok = rows >= 0
     for name, values in follower.items():
-        if name in ("t", "wall_start", "steps") or name == "command":
+        if name in ("t", "wall_start", "steps"):
             continue
         joined = np.full((len(k_world), values.shape[1]), np.nan)
-        ok = rows >= 0
         joined[ok] = values[rows[ok]]
         log[name] = joined
-    log["follower_command"] = np.full((len(k_world), 3), np.nan)
-    ok = rows >= 0
-    log["follower_command"][ok] = follower["command"][rows[ok]]
     return log
 
 
@@ -135,13 +142,15 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         _, err = child.communicate()
     if child.returncode != 0 and not killed[0]:
         raise RuntimeError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
-    timing = latency_metrics(arrivals, scenario.sim.control_start_s, scenario.controller.dt,
-                             float(log["t"][-1]) if len(log["t"]) else 0.0)
+    timing = latency_metrics(arrivals, float(log["wall_start"][0]), scenario.sim.control_start_s,
+                             scenario.controller.dt, float(log["t"][-1]) if len(log["t"]) else 0.0)
     metrics = dict(timing)
     if follower_log.is_file():
         with np.load(follower_log) as data:
             follower = {k: data[k] for k in data.files}
         follower_log.unlink()
+        # how much later the follower's clock started than the world's
+        timing["clock_offset_ms"] = 1000.0 * float(follower["wall_start"][0] - log["wall_start"][0])
         log = _join(log, follower, scenario.controller.dt)
         metrics = {**compute_metrics(log, scenario, duration), **timing}
         metrics["realtime_factor"] = 1.0

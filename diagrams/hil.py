@@ -10,12 +10,13 @@ Both sides are Drake diagrams with an `LcmInterfaceSystem` (`LcmSubscriberSystem
 (`Simulator.set_target_realtime_rate(1.0)`), their clocks started at the same wall time
 (`run_realtime(..., start_at=)`), so a sample stamped t in the world is seen at t in the
 follower. The follower's diagram is the one `pbdr simulate` runs; over LCM its event offsets
-are `hil.estimator_offset_s` and `hil.controller_offset_s` (right after a sample has
+are `hil.estimator_offset_s` and `hil.controller_offset_s` after the sample (right after it has
 crossed the link). `pbdr follower` runs the follower side alone, for a real base whose
 drivers speak these channels.
 """
 
 import dataclasses
+import gc
 import math
 import time
 from typing import Callable, Dict, List, Optional
@@ -32,6 +33,7 @@ from diagrams import params
 from diagrams.follower import add_follower
 from diagrams.scenario import ScenarioConfig
 from drake import lcmt_drake_signal
+from systems.base_state_predictor import BaseStatePredictor
 from systems.command_watchdog import CommandWatchdog, WatchdogParams
 from systems.lcm_decoder import SignalDecoder
 from systems.lcm_encoder import SignalEncoder
@@ -64,11 +66,17 @@ NO_COMMAND = [0.0, 0.0, 0.0, -math.inf, -math.inf]
 NO_MEASUREMENT = [0.0] * 7 + [0.0, -math.inf]
 
 
-def follower_over_lcm(config: ScenarioConfig) -> ScenarioConfig:
-    """The scenario with the follower's event offsets of the LCM boundary."""
-    controller = dataclasses.replace(config.controller, offset_s=config.hil.controller_offset_s)
-    estimator = dataclasses.replace(config.estimator, offset_s=config.hil.estimator_offset_s)
-    return dataclasses.replace(config, controller=controller, estimator=estimator)
+def over_lcm(config: ScenarioConfig) -> ScenarioConfig:
+    """The scenario with the event offsets of the LCM boundary, for both sides: the sensor
+    samples hil.sample_offset_s into each period (clear of the world's loggers at the period's
+    start, whose work would delay the sample's publication), the follower's estimator and
+    controller hil.estimator_offset_s and hil.controller_offset_s after it."""
+    h = config.hil
+    sample = config.sensor.offset_s + h.sample_offset_s
+    sensor = dataclasses.replace(config.sensor, offset_s=sample)
+    controller = dataclasses.replace(config.controller, offset_s=(sample + h.controller_offset_s) % config.controller.dt)
+    estimator = dataclasses.replace(config.estimator, offset_s=(sample + h.estimator_offset_s) % config.controller.dt)
+    return dataclasses.replace(config, sensor=sensor, controller=controller, estimator=estimator)
 
 
 def _publisher(builder, channel, lcm, period_s, offset_s):
@@ -113,6 +121,7 @@ class LcmSide:
 
 def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     """The world side: leader, sensor, base, watchdog, and their channels."""
+    config = over_lcm(config)
     builder = DiagramBuilder()
     lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
     _poll(builder, config.hil.poll_period_s)
@@ -138,7 +147,7 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     state = builder.AddSystem(Multiplexer([3, 3]))
     builder.Connect(base.GetOutputPort("robot_pose"), state.get_input_port(0))
     builder.Connect(base.GetOutputPort("robot_velocity"), state.get_input_port(1))
-    encoder = builder.AddSystem(SignalEncoder("PBDR_BASE_STATE"))
+    encoder = builder.AddSystem(SignalEncoder("PBDR_BASE_STATE", time_coordinate="measured_time_s"))
     builder.Connect(state.get_output_port(0), encoder.get_input_port(0))
     publisher = _publisher(builder, "PBDR_BASE_STATE", lcm_system, c.dt, config.sensor.offset_s + delay)
     builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
@@ -148,7 +157,7 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     builder.Connect(subscriber.get_output_port(0), decoder.get_input_port(0))
     kind = command_kind_of_controller(c.kind)
     watchdog = builder.AddSystem(CommandWatchdog(WatchdogParams(
-        command_kind=kind, period_s=c.dt, offset_s=config.hil.controller_offset_s + 0.5 * c.dt,
+        command_kind=kind, period_s=c.dt, offset_s=(config.controller.offset_s + 0.5 * c.dt) % c.dt,
         bounds=params.controller_params(config).bounds, timeout_s=config.robot.command_timeout_s)))
     builder.Connect(decoder.get_output_port(0), watchdog.GetInputPort("command_message"))
     builder.Connect(base.GetOutputPort("robot_velocity"), watchdog.GetInputPort("robot_velocity"))
@@ -163,7 +172,7 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
 
 def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     """The follower side: the follower diagram between its channels."""
-    config = follower_over_lcm(config)
+    config = over_lcm(config)
     builder = DiagramBuilder()
     lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
     _poll(builder, config.hil.poll_period_s)
@@ -176,12 +185,12 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     for i, name in enumerate(("measured_waist_pose", "measured_feet", "measurement_status")):
         builder.Connect(split.get_output_port(i), follower.GetInputPort(name))
     subscriber = _subscriber(builder, "PBDR_BASE_STATE", lcm_system)
-    state = builder.AddSystem(SignalDecoder("PBDR_BASE_STATE", [0.0] * 6))
+    state = builder.AddSystem(SignalDecoder("PBDR_BASE_STATE", [0.0] * 6 + [-math.inf]))
     builder.Connect(subscriber.get_output_port(0), state.get_input_port(0))
-    split_state = builder.AddSystem(Demultiplexer([3, 3]))
-    builder.Connect(state.get_output_port(0), split_state.get_input_port(0))
-    builder.Connect(split_state.get_output_port(0), follower.GetInputPort("robot_pose"))
-    builder.Connect(split_state.get_output_port(1), follower.GetInputPort("robot_velocity"))
+    predictor = builder.AddSystem(BaseStatePredictor(config.hil.actuation_delay_s))
+    builder.Connect(state.get_output_port(0), predictor.get_input_port(0))
+    builder.Connect(predictor.GetOutputPort("robot_pose"), follower.GetInputPort("robot_pose"))
+    builder.Connect(predictor.GetOutputPort("robot_velocity"), follower.GetInputPort("robot_velocity"))
     # PBDR_COMMAND: the command, the sample time it answers and the time it is sent
     outgoing = builder.AddSystem(Multiplexer([3, 1]))
     builder.Connect(follower.GetOutputPort("command"), outgoing.get_input_port(0))
@@ -237,11 +246,20 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
         return EventStatus.Succeeded()
 
     simulator.set_monitor(on_step)
+    simulator.Initialize()
     if start_at is not None:
         time.sleep(max(0.0, start_at - time.time()))
-    simulator.Initialize()  # the real-time pacing counts from here: simulated 0 = wall start_at
+    # The real-time pacing counts from here (Initialize's own duration varies by side):
+    # simulated 0 = wall start_at on both sides.
+    simulator.ResetStatistics()
     wall_start = time.time()
-    simulator.AdvanceTo(duration_s)
+    # No garbage-collection pauses (a few ms each) inside a real-time run; collected after.
+    gc.collect()
+    gc.disable()
+    try:
+        simulator.AdvanceTo(duration_s)
+    finally:
+        gc.enable()
     data = side.logger.FindLog(simulator.get_context())
     values = np.array(data.data()).T
     log = {name: values[:, rows] for name, rows in side.rows.items()}
@@ -258,10 +276,12 @@ def lcm_interface(url: str) -> DrakeLcm:
 
 def command_arrivals(side: LcmSide) -> tuple:
     """A simulator monitor for the world that records, per command received, the sample
-    time it answers and the world time it was first seen.
+    time it answers, the world's simulated time and the wall time (time.time()) at which it
+    was first seen.
 
     Returns:
-        (monitor, arrivals): arrivals is a list of (measurement_time_s, arrival_time_s).
+        (monitor, arrivals): arrivals is a list of (measurement_time_s, arrival_time_s,
+        arrival_wall_s).
     """
     decoder = side.blocks["command_decoder"]
     arrivals: List[tuple] = []
@@ -272,6 +292,6 @@ def command_arrivals(side: LcmSide) -> tuple:
         sent = float(value[4])
         if math.isfinite(sent) and sent != last[0]:
             last[0] = sent
-            arrivals.append((float(value[3]), root_context.get_time()))
+            arrivals.append((float(value[3]), root_context.get_time(), time.time()))
 
     return monitor, arrivals

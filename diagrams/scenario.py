@@ -117,11 +117,18 @@ class HilConfig:
     lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"  # loopback multicast, this machine only
     # Each channel is published this long after the event that produced its values.
     publish_delay_s: float = 0.00005
-    # The follower's event offsets over LCM: right after a sample has crossed the link
-    # (loopback takes ~0.1 ms), instead of the simulated loop's estimator.offset_s and
-    # controller.offset_s.
+    # The sensor samples this far into each period over LCM (clear of the world's loggers
+    # at the period's start), added to sensor.offset_s.
+    sample_offset_s: float = 0.005
+    # The follower's event offsets over LCM, after the sample: right after it has crossed
+    # the link (loopback takes ~0.1 ms), instead of the simulated loop's estimator.offset_s
+    # and controller.offset_s.
     estimator_offset_s: float = 0.0004
     controller_offset_s: float = 0.0005
+    # From the controller's event to its command's arrival at the base (compute and link;
+    # ~0.6 ms here, `pbdr hil`'s latency less controller_offset_s): the base's measured pose
+    # is predicted that far ahead (systems/base_state_predictor.py); 0 = off.
+    actuation_delay_s: float = 0.0006
     # Both processes start their clocks at the same wall time, this long after launch.
     start_delay_s: float = 4.0
     # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator

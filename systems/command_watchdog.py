@@ -42,12 +42,14 @@ class CommandWatchdog(LeafSystem):
         sent_time_s = -inf before the first message.
       - `robot_velocity` (3): the base's velocity (m/s, m/s, rad/s), W.
     Output ports:
-      - `command` (3): to the base: the received u while fresh (direct feedthrough, no
-        added delay), else the brake's command.
+      - `command` (3): to the base: a new command as soon as it arrives (direct
+        feedthrough, no added delay; the follower keeps its commands within the bounds), the
+        last one held while none is newer, the brake's command once stale.
       - `braking` (1): 1 while braking.
     Periodic discrete update every `period_s` at `offset_s`: a command is fresh when its
-    sent time is at most `timeout_s` before now and it is finite; the state keeps the last
-    two applied commands (the brake's rate bounds start from them). The brake is
+    sent time is at most `timeout_s` before now and it is finite (checked there, so a link
+    that stops is braked at most a period after the timeout); the state keeps the last two
+    applied commands (the rate bounds start from them). The brake is
     `CommandBounds.brake_command`: per axis the jerk-limited stopping profile, projected on every
     bound of the next command. The sent time is the follower's clock: the two share one
     time base (a common start in `pbdr hil`; on hardware, synchronised clocks).
@@ -60,12 +62,12 @@ class CommandWatchdog(LeafSystem):
         self._brake = CommandBounds(params.command_kind, params.period_s, params.bounds)
         self._message = self.DeclareVectorInputPort("command_message", 5)
         self._velocity = self.DeclareVectorInputPort("robot_velocity", 3)
-        # state: [u_{k-1} (3), u_{k-2} (3), braking]
-        self._state = self.DeclareDiscreteState(np.array([0.0] * 6 + [1.0]))
+        # state: [applied u (3), the one before (3), braking 0/1, sent time of the applied
+        # command (-inf: none)]
+        self._state = self.DeclareDiscreteState(np.array([0.0] * 6 + [1.0, -math.inf]))
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._update)
         self.DeclareVectorOutputPort("command", 3, self._calc_command,
-                                     prerequisites_of_calc={self.time_ticket(), self.xd_ticket(),
-                                                            self._message.ticket()})
+                                     prerequisites_of_calc={self.xd_ticket(), self._message.ticket()})
         self.DeclareVectorOutputPort("braking", 1, self._calc_braking, prerequisites_of_calc={self.xd_ticket()})
 
     def _fresh(self, context, message) -> bool:
@@ -75,21 +77,23 @@ class CommandWatchdog(LeafSystem):
     def _update(self, context, discrete_state):
         s = context.get_discrete_state(self._state).value()
         message = self._message.Eval(context)
-        u1, u2 = s[0:3], s[3:6]
-        if self._fresh(context, message):
-            u, braking = message[:3], 0.0
-        else:
-            u = self._brake.brake_command(self._velocity.Eval(context), u1, u2)
-            braking = 1.0
-        discrete_state.set_value(self._state, np.concatenate([u, u1, [braking]]))
+        applied, previous = s[0:3], s[3:6]
+        if not self._fresh(context, message):
+            u = self._brake.brake_command(self._velocity.Eval(context), applied, previous)
+            record = np.concatenate([u, applied, [1.0, -math.inf]])
+        elif message[4] != s[7]:  # a new command since the last record: applied from now on
+            record = np.concatenate([message[:3], applied, [0.0, message[4]]])
+        else:  # no new command this period: the last one is held
+            record = np.concatenate([applied, applied, [0.0, s[7]]])
+        discrete_state.set_value(self._state, record)
 
     def _calc_command(self, context, output: BasicVector):
         s = context.get_discrete_state(self._state).value()
         message = self._message.Eval(context)
-        if s[6] < 0.5 and self._fresh(context, message):
-            output.SetFromVector(message[:3])
-        else:
-            output.SetFromVector(s[0:3])
+        if s[6] > 0.5 or message[4] == s[7] or not np.all(np.isfinite(message[:3])):
+            output.SetFromVector(s[0:3])  # braking, or nothing new since the last record
+            return
+        output.SetFromVector(message[:3])  # a command newer than the last record: passed at once
 
     def _calc_braking(self, context, output: BasicVector):
         output.SetAtIndex(0, context.get_discrete_state(self._state).value()[6])

@@ -14,7 +14,7 @@ class SignalDecoder(LeafSystem):
     Input port `message` (abstract `lcmt_drake_signal`).
     Output port `value` (n = the channel's coordinates, SI): the message's values, or
     `default` while nothing (or a malformed message) has been received.
-    No state, no events.
+    No state, no events; the output is recomputed only when the message changes.
 
     Args:
         channel: a key of `systems.lcm_signal.CHANNELS`.
@@ -30,7 +30,7 @@ class SignalDecoder(LeafSystem):
             raise ValueError(f"{channel}: default needs {n} values")
         self.set_name(f"decode_{channel}")
         self._message = self.DeclareAbstractInputPort("message", AbstractValue.Make(lcmt_drake_signal()))
-        self.DeclareVectorOutputPort("value", n, self._calc_value)
+        self.DeclareVectorOutputPort("value", n, self._calc_value, prerequisites_of_calc={self._message.ticket()})
 
     def _calc_value(self, context, output):
         output.SetFromVector(decode(self._channel, self._message.Eval(context), self._default))

@@ -20,7 +20,7 @@ CHANNELS = {
         "waist_x_m", "waist_y_m", "waist_heading_rad", "left_foot_x_m", "left_foot_y_m",
         "right_foot_x_m", "right_foot_y_m", "valid", "sample_time_s")),
     "PBDR_BASE_STATE": ("world -> follower", (
-        "x_m", "y_m", "theta_rad", "xdot_mps", "ydot_mps", "thetadot_radps")),
+        "x_m", "y_m", "theta_rad", "xdot_mps", "ydot_mps", "thetadot_radps", "measured_time_s")),
     "PBDR_COMMAND": ("follower -> world", (
         "u_x", "u_y", "u_theta", "measurement_time_s", "sent_time_s")),
 }

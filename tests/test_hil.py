@@ -1,0 +1,84 @@
+"""The hardware boundary over LCM (pbdr hil): world and follower in two processes, in real
+time on loopback. Slow (real time, plus the processes' common start delay)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.hil_run import latency_metrics
+from diagrams import load_scenario
+from diagrams.hil import build_follower_side, build_world, lcm_interface
+from systems.lcm_signal import CHANNELS, decode, encode
+
+ROOT = Path(__file__).resolve().parent.parent
+DT = 0.01
+
+
+def test_a_message_round_trips_and_a_malformed_one_is_refused():
+    from drake import lcmt_drake_signal
+
+    values = np.arange(len(CHANNELS["PBDR_MEASUREMENT"][1]), dtype=float)
+    wire = encode("PBDR_MEASUREMENT", values, 1.25).encode()
+    assert np.array_equal(decode("PBDR_MEASUREMENT", lcmt_drake_signal.decode(wire), values * 0), values)
+    other = encode("PBDR_BASE_STATE", np.zeros(6), 0.0)
+    assert np.array_equal(decode("PBDR_MEASUREMENT", other, values * 0 - 1), values * 0 - 1)
+
+
+def test_both_sides_build_with_the_channels_wired():
+    config = load_scenario("sim-velocity")
+    lcm = lcm_interface("memq://")
+    world = build_world(config, lcm)
+    follower = build_follower_side(config, lcm)
+    assert {"leader", "sensor", "base", "watchdog"} <= set(world.blocks)
+    assert {"estimator", "controller"} <= set(follower.blocks)
+
+
+def test_latency_and_missed_periods_from_arrivals():
+    # samples every 10 ms from 1 s; each answered 1.5 ms later, except that of 1.50 s (lost)
+    wall0 = 1000.0
+    arrivals = [(k * DT, k * DT + 0.0015, wall0 + k * DT + 0.0015) for k in range(100, 200) if k != 150]
+    m = latency_metrics(arrivals, wall0, 1.0, DT, 2.0)
+    assert m["command_latency_ms_p50"] == pytest.approx(1.5)
+    assert m["missed_periods"] == 1 and m["scored_periods"] == 99
+
+
+@pytest.mark.slow
+def test_killing_the_follower_brings_the_base_to_rest_within_its_bounds(tmp_path):
+    out = tmp_path / "hil"
+    proc = subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", "sim-velocity", "--duration", "5",
+                           "--kill-follower-at", "3", "--no-figures", "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    log = np.load(out / "log.npz")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["follower_killed_at_s"] == 3.0
+    t, braking, velocity, command = log["t"], log["braking"][:, 0], log["robot_velocity"], log["command"]
+    config = load_scenario("sim-velocity")
+    timeout = config.robot.command_timeout_s
+    start = int(np.argmax((t > 3.0) & (braking > 0.5)))
+    assert 3.0 < t[start] <= 3.0 + timeout + 2 * DT  # braking within the timeout (and a period)
+    assert braking[start:].all()
+    assert np.abs(velocity[-1]).max() < 1e-9  # at rest, and stays there
+    c = command[start - 3:]
+    scale = np.array([1.0, 1.0, np.pi / 180.0])
+    a_max = np.array(config.controller.a_max) * scale
+    j_max = np.array(config.controller.j_max) * scale
+    assert np.all(np.abs(np.diff(c, axis=0) / DT) <= a_max * (1 + 1e-6))
+    assert np.all(np.abs(np.diff(c, n=2, axis=0) / DT**2) <= j_max * (1 + 1e-6))
+
+
+@pytest.mark.slow
+def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path):
+    out = tmp_path / "hil"
+    proc = subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", "sim-velocity", "--duration", "6",
+                           "--no-figures", "--out", str(out), "--set", "controller.weight_decay=1"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["mpc_failures"] == 0
+    assert metrics["commands_received"] > 0.9 * metrics["scored_periods"]
+    assert metrics["pos_err_mean_m"] < 0.02  # following, not lost (timing on a shared machine varies)
