@@ -24,7 +24,7 @@ def test_a_message_round_trips_and_a_malformed_one_is_refused():
     values = np.arange(len(CHANNELS["PBDR_MEASUREMENT"][1]), dtype=float)
     wire = encode("PBDR_MEASUREMENT", values, 1.25).encode()
     assert np.array_equal(decode("PBDR_MEASUREMENT", lcmt_drake_signal.decode(wire), values * 0), values)
-    other = encode("PBDR_BASE_STATE", np.zeros(6), 0.0)
+    other = encode("PBDR_BASE_STATE", np.zeros(7), 0.0)
     assert np.array_equal(decode("PBDR_MEASUREMENT", other, values * 0 - 1), values * 0 - 1)
 
 
