@@ -484,7 +484,7 @@ LOOP_CALLBACKS = (
     ("systems.mpc", "FollowerMpc", "compute"),
     ("systems.qp_backends", "PersistentOsqpBackend", "solve"),
     ("systems.estimator", "DancerEstimator", "_update"),
-    ("systems.lrf", "LrfSensor", "_sample_discrete"),
+    ("systems.mocap_sensor", "MocapSensor", "_sample_discrete"),
     ("systems.omnibase", "Omnibase", "DoCalcTimeDerivatives"),
     ("systems.omnibase", "Omnibase", "_calc_pose"),
     ("systems.omnibase", "Omnibase", "_calc_velocity"),

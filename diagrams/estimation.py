@@ -23,7 +23,7 @@ from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import add_estimator
 from systems.leader import LeaderMotion, add_leader
-from systems.lrf import add_sensor
+from systems.mocap_sensor import add_sensor
 
 # Estimator ports logged at every estimator period (log name = port name).
 ESTIMATOR_SIGNALS = ("predicted_states", "baseline_states", "estimated_state", "estimated_phase",

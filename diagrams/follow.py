@@ -18,7 +18,7 @@ from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from diagrams.follower import add_follower
 from systems.leader import PORT_SLICES, add_leader
-from systems.lrf import add_sensor
+from systems.mocap_sensor import add_sensor
 from systems.omnibase import add_omnibase
 
 # Signals logged by every follow diagram: log name -> (block handle, output port name).

@@ -38,7 +38,7 @@ from systems.command_watchdog import CommandWatchdog, WatchdogParams
 from systems.lcm_decoder import SignalDecoder
 from systems.lcm_encoder import SignalEncoder
 from systems.leader import add_leader
-from systems.lrf import add_sensor
+from systems.mocap_sensor import add_sensor
 from systems.omnibase import add_omnibase, command_kind_of_controller
 
 # What the world logs (name -> (block key, port)), at the control period.

@@ -31,7 +31,7 @@ def leader_params(config: ScenarioConfig) -> dict:
 
 
 def sensor_params(config: ScenarioConfig) -> dict:
-    """Keyword arguments of `systems.lrf.add_sensor` (besides the builder)."""
+    """Keyword arguments of `systems.mocap_sensor.add_sensor` (besides the builder)."""
     return dict(sensor_config=config.sensor, seed=config.sim.seed)
 
 

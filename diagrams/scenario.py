@@ -25,7 +25,7 @@ from systems.estimator import EstimatorConfig
 from systems.faults import FaultConfig
 from systems.leader import LeaderConfig, LeaderVariabilityConfig
 from systems.lipm import DancerParams
-from systems.lrf import SensorConfig, SensorNoiseConfig
+from systems.mocap_sensor import SensorConfig, SensorNoiseConfig
 from systems.lrf_scan_sensor import LrfSensorConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"

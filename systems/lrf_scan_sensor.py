@@ -1,4 +1,4 @@
-"""The `lrf_scan` mode of the LrfSensor (paper Sect. VI): laser scans and perception in the loop.
+"""The `lrf_scan` sensor (paper Sect. VI): laser scans and perception in the loop.
 
 Every `sensor.period_s` (0.028 s, the UBG-04LX-F01's scan time) the block casts the four
 scans of `systems/lrf_scan.py` from the robot's current pose against the leader (the waist
@@ -9,8 +9,8 @@ and layouts, docs/INTERFACES.md) plus the raw ranges.
 Pure functions carry the math (`lrf_setup`, `measure_lrf_scan`, `flatten_scans`,
 `unflatten_scans`, `generator_from_uniforms`), so a test or an analysis can reproduce the
 block's stream without Drake; the `LrfScanSensor` LeafSystem only declares ports, state and
-the periodic event and calls them. `systems.lrf.add_sensor` builds it for sensor.kind
-`lrf_scan` (it is named "LrfSensor" like the mocap block).
+the periodic event and calls them. `systems.mocap_sensor.add_sensor` builds it for sensor.kind
+`lrf_scan`; its ports are the mocap sensor's, plus `scan`.
 
 Randomness. pydrake 1.51 does not call a Python `SetRandomState` override, so (as the mocap
 mode does with standard normals) a Drake `RandomSource` (kUniform, `SEED_SIZE` values a
@@ -224,7 +224,7 @@ class LrfScanSensor(LeafSystem):
 
     def __init__(self, config: "SensorConfig", seed: int = 0):
         super().__init__()
-        self.set_name("LrfSensor")
+        self.set_name("LrfScanSensor")
         if config.kind != "lrf_scan":
             raise ValueError(f"LrfScanSensor needs sensor.kind 'lrf_scan', got {config.kind!r}")
         self._config = config
@@ -309,10 +309,10 @@ class LrfScanSensor(LeafSystem):
 
 
 def add_lrf_scan_sensor(builder, sensor_config: "SensorConfig", seed: int = 0) -> LrfScanSensor:
-    """Adds the LrfScanSensor and its seed source (a RandomSource named "LrfSensorNoise",
+    """Adds the LrfScanSensor and its seed source (a RandomSource named "SensorNoise",
     kUniform, re-seeded by `SetRandomContext`) to a DiagramBuilder. Returns the sensor."""
     sensor = builder.AddSystem(LrfScanSensor(sensor_config, seed=seed))
     noise = builder.AddSystem(RandomSource(RandomDistribution.kUniform, SEED_SIZE, sensor_config.period_s))
-    noise.set_name("LrfSensorNoise")
+    noise.set_name("SensorNoise")
     builder.Connect(noise.get_output_port(0), sensor.get_noise_input_port())
     return sensor

@@ -533,7 +533,7 @@ class PerceptionOutput:
     leg_radius_m: np.ndarray  # (2,) running estimate of each leg's radius
 
     def measurement(self) -> Tuple[np.ndarray, np.ndarray, float]:
-        """(measured_waist_pose (3,), measured_feet (4,), valid 0/1) as on LrfSensor ports."""
+        """(measured_waist_pose (3,), measured_feet (4,), valid 0/1) as on the sensor blocks' ports."""
         return self.waist_pose.copy(), self.feet.copy(), float(self.valid)
 
 

@@ -17,7 +17,7 @@ from diagrams import load_scenario, params
 from diagrams.estimation import simulate_estimation
 from systems.estimator import run_core
 from systems.leader import generate_leader_motion
-from systems.lrf import sample_motion
+from systems.mocap_sensor import sample_motion
 
 
 def test_the_blocks_predict_what_the_offline_core_predicts_from_the_same_samples():

@@ -23,7 +23,7 @@ from diagrams.params import estimator_params
 from diagrams.scenario import load_scenario
 from systems import lipm
 from systems.estimator import DancerEstimator, EstimatorCore, run_core
-from systems.lrf import sample_motion
+from systems.mocap_sensor import sample_motion
 from systems.phase import PhaseDetector
 
 

@@ -20,7 +20,7 @@ from systems import gating, lipm
 from systems.estimator import EstimatorCore, std_to_si
 from systems.leader import generate_leader_motion
 from systems.lipm import TH, THD, XD, YD, X, Y
-from systems.lrf import sample_motion
+from systems.mocap_sensor import sample_motion
 from systems.phase import (ANCHOR_GAIN, LEFT, LIFT_OFF_CONFIRM_S, LIFT_OFF_HYSTERESIS, LIFT_OFF_MIN_SAMPLES,
                            MODE_DISPLACEMENT, MODE_REST, MODE_RHYTHM, MODE_SPEED, ONSET_FIT_M, ONSET_FIT_WINDOW_S,
                            RHYTHM_CONFIRM_S, RHYTHM_GAIN, RHYTHM_LEAD_S, RHYTHM_MAX_DS_S, PhaseDetector)

@@ -15,7 +15,7 @@ from diagrams.params import estimator_params
 from systems import faults, gating
 from systems.estimator import EstimatorCore
 from systems.leader import generate_leader_motion
-from systems.lrf import sample_motion
+from systems.mocap_sensor import sample_motion
 from systems.lrf_scan import DEFAULT_SCANNER
 from systems.follower_base import FaultWindow
 from systems.mpc import FollowerMpc

@@ -1,4 +1,4 @@
-"""LrfSensor in mode lrf_scan (systems/lrf_scan_sensor.py): ports, agreement with the pure
+"""The lrf_scan sensor (systems/lrf_scan_sensor.py): ports, agreement with the pure
 functions, seeding through SetRandomContext, invalid scans, a short closed loop, cost."""
 
 import copy
@@ -12,7 +12,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from diagrams.scenario import LrfSensorConfig, ScenarioConfig, ScenarioError, SensorConfig, load_scenario
 from systems.lipm import wrap_angle
-from systems.lrf import add_sensor
+from systems.mocap_sensor import add_sensor
 from systems.lrf_scan import N_BEAMS
 from systems.lrf_scan_sensor import (
     LrfScanSensor,
@@ -65,7 +65,7 @@ def _run(config, seed, duration=0.3, **kw):
 def test_ports_layout_and_name():
     config = _config()
     diagram, sensor, _ = _diagram(config)
-    assert isinstance(sensor, LrfScanSensor) and sensor.get_name() == "LrfSensor"
+    assert isinstance(sensor, LrfScanSensor) and sensor.get_name() == "LrfScanSensor"
     ins = {sensor.get_input_port(i).get_name(): sensor.get_input_port(i).size()
            for i in range(sensor.num_input_ports())}
     assert ins == {"waist_pose": 3, "left_foot": 3, "right_foot": 3, "robot_pose": 3, "noise_seed": 2}
@@ -107,7 +107,7 @@ def test_block_matches_the_pure_functions():
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(4))
-    noise = diagram.GetSubsystemByName("LrfSensorNoise")
+    noise = diagram.GetSubsystemByName("SensorNoise")
     mounts, body, pcfg = lrf_setup(config.sensor.lrf)
     perception = LrfPerception(pcfg)
     state = np.zeros(9)

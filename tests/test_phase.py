@@ -7,7 +7,7 @@ import pytest
 
 from diagrams.scenario import load_scenario
 from systems.differentiators import FilteredDifferentiator
-from systems.lrf import sample_motion
+from systems.mocap_sensor import sample_motion
 from systems.phase import DETECTOR_ORDER, RHYTHM_CONFIRM_S, PhaseDetector, PhaseState, agreement, detect_phases
 
 

@@ -11,7 +11,7 @@ from diagrams.params import estimator_params
 from diagrams.scenario import load_scenario
 from systems.estimator import OUTPUTS, EstimatorCore
 from systems.leader import generate_leader_motion
-from systems.lrf import sample_motion
+from systems.mocap_sensor import sample_motion
 from systems.state_vector import FloatWriter, VectorLayout
 
 

@@ -14,7 +14,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 from diagrams.follow import build_follow_diagram
 from diagrams.scenario import load_scenario
 from systems.estimator import add_estimator
-from systems.lrf import add_sensor
+from systems.mocap_sensor import add_sensor
 from systems.mpc import add_controller
 from systems.omnibase import add_omnibase
 from diagrams import params

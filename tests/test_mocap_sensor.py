@@ -1,4 +1,4 @@
-"""LrfSensor: ports, sampling times, noise statistics, seeding through SetRandomContext."""
+"""MocapSensor: ports, sampling times, noise statistics, seeding through SetRandomContext."""
 
 import math
 
@@ -10,7 +10,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from diagrams.scenario import ScenarioConfig, SensorConfig, SensorNoiseConfig
-from systems.lrf import LrfSensor, add_sensor, measure_mocap, noise_std_vector, sample_motion, sample_times
+from systems.mocap_sensor import MocapSensor, add_sensor, measure_mocap, noise_std_vector, sample_motion, sample_times
 from diagrams import params
 
 WAIST = np.array([1.0, -0.5, 2.0])
@@ -60,8 +60,8 @@ def _config(offset=0.0):
 
 def test_ports_and_name():
     config = _config()
-    sensor = LrfSensor(config.sensor)
-    assert sensor.get_name() == "LrfSensor"
+    sensor = MocapSensor(config.sensor)
+    assert sensor.get_name() == "MocapSensor"
     sizes = {sensor.get_input_port(i).get_name(): sensor.get_input_port(i).size()
              for i in range(sensor.num_input_ports())}
     assert sizes == {"waist_pose": 3, "left_foot": 3, "right_foot": 3, "robot_pose": 3, "noise": 7}
@@ -73,7 +73,7 @@ def test_ports_and_name():
 def test_mocap_block_points_lrf_scan_to_its_own_block():
     """sensor.kind lrf_scan is LrfScanSensor (add_sensor builds it), not this class."""
     with pytest.raises(NotImplementedError, match="LrfScanSensor"):
-        LrfSensor(SensorConfig(kind="lrf_scan"))
+        MocapSensor(SensorConfig(kind="lrf_scan"))
 
 
 def test_noise_statistics_and_sample_times():
@@ -118,7 +118,7 @@ def test_bare_sensor_uses_its_own_seeded_generator():
 
     def run(seed):
         builder = DiagramBuilder()
-        sensor = builder.AddSystem(LrfSensor(config.sensor, seed=seed, with_robot_pose=False))
+        sensor = builder.AddSystem(MocapSensor(config.sensor, seed=seed, with_robot_pose=False))
         for name, value in (("waist_pose", WAIST), ("left_foot", LEFT), ("right_foot", RIGHT)):
             src = builder.AddSystem(ConstantVectorSource(value))
             builder.Connect(src.get_output_port(0), sensor.GetInputPort(name))
@@ -151,7 +151,7 @@ def test_pure_sampling_matches_block_math():
 def test_pydrake_does_not_dispatch_a_python_set_random_state():
     """Why the noise comes from a RandomSource: pydrake 1.51 never calls a Python override of
     System::SetRandomState, so a numpy Generator seeded there would ignore SetRandomContext.
-    If this starts failing, pydrake gained the hook and LrfSensor can draw its seed itself."""
+    If this starts failing, pydrake gained the hook and MocapSensor can draw its seed itself."""
     from pydrake.systems.framework import LeafSystem
 
     calls = []

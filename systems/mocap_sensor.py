@@ -1,4 +1,4 @@
-"""What the robot sees of the leader: the `LrfSensor` block (paper Sects. III and VI).
+"""What the robot sees of the leader by motion capture: the `MocapSensor` block (paper Sect. V).
 
 The sensor samples the leader's waist pose (x, y, heading) and both feet (x, y on the floor)
 every `sensor.period_s` (first sample at `sensor.offset_s`) and adds Gaussian noise
@@ -11,16 +11,16 @@ Modes (`SensorConfig.kind`):
 - `mocap`: the paper's simulation (Sect. V): motion-capture quality, truth plus white noise.
 - `lrf_scan`: the experiment (Sect. VI), ellipse fitting on laser scans, with the same
   output ports plus `scan` (the raw ranges): `systems.lrf_scan_sensor.LrfScanSensor`, which
-  `add_sensor` builds for this kind (it is also named "LrfSensor").
+  `add_sensor` builds for this kind.
 
 Randomness. The noise must follow `diagram.SetRandomContext(context, RandomGenerator(seed))`.
 pydrake 1.51 does not let a Python LeafSystem override `System::SetRandomState` (the
 trampoline does not forward it: a Python method of that name is never called, checked in
-tests/test_lrf.py). So the standard-normal draws come from a Drake `RandomSource`
+tests/test_mocap_sensor.py). So the standard-normal draws come from a Drake `RandomSource`
 (`kGaussian`, one vector of `NOISE_SIZE` per sensor period) that `add_sensor` wires into the
 sensor's `noise` input; `RandomSource` re-seeds itself from the generator in
 `SetRandomContext`, which gives the required reproducibility. Left unconnected (a bare
-`LrfSensor` in a unit test), the sensor draws from a numpy Generator seeded by the
+`MocapSensor` in a unit test), the sensor draws from a numpy Generator seeded by the
 constructor's `seed` and the sample index (no state), so it is still deterministic.
 
 Pure functions (`measure_mocap`, `sample_times`, `sample_motion`) carry the math, so the
@@ -121,7 +121,7 @@ def _measure_lrf_scan(*args, **kwargs):
     `add_sensor`); its stream needs the robot's poses, so `sample_motion` has no such mode."""
     raise NotImplementedError(
         "sensor.kind 'lrf_scan' is systems.lrf_scan_sensor.LrfScanSensor (add_sensor builds it); "
-        "sample_motion and LrfSensor are the mocap mode only")
+        "sample_motion and MocapSensor are the mocap mode only")
 
 
 def sample_times(config: SensorConfig, duration_s: float, t0: float = 0.0) -> np.ndarray:
@@ -167,7 +167,7 @@ def sample_motion(t, waist_pose, left_foot, right_foot, config: SensorConfig, rn
     return dict(t=t_samples, waist=waist, feet=feet, valid=np.ones(len(t_samples), dtype=bool))
 
 
-class LrfSensor(LeafSystem):
+class MocapSensor(LeafSystem):
     """The leader as seen by the robot's sensor, sampled periodically (docs/INTERFACES.md).
 
     Input ports: `waist_pose` 3, `left_foot` 3, `right_foot` 3 (truth, W), `robot_pose` 3
@@ -181,7 +181,7 @@ class LrfSensor(LeafSystem):
 
     def __init__(self, config: SensorConfig, seed: int = 0, with_robot_pose: bool = True):
         super().__init__()
-        self.set_name("LrfSensor")
+        self.set_name("MocapSensor")
         if config.kind == "lrf_scan":
             _measure_lrf_scan()
         if config.kind != "mocap":
@@ -269,9 +269,9 @@ class LrfSensor(LeafSystem):
         return values
 
 
-def add_sensor(builder, sensor_config: SensorConfig, seed: int = 0) -> LrfSensor:
+def add_sensor(builder, sensor_config: SensorConfig, seed: int = 0) -> MocapSensor:
     """Adds the sensor of `sensor_config.kind` and its noise source (a RandomSource named
-    "LrfSensorNoise", re-seeded by `SetRandomContext`) to a DiagramBuilder.
+    "SensorNoise", re-seeded by `SetRandomContext`) to a DiagramBuilder.
 
     Args:
         builder: the DiagramBuilder.
@@ -286,8 +286,8 @@ def add_sensor(builder, sensor_config: SensorConfig, seed: int = 0) -> LrfSensor
         from systems.lrf_scan_sensor import add_lrf_scan_sensor
 
         return add_lrf_scan_sensor(builder, sensor_config, seed)
-    sensor = builder.AddSystem(LrfSensor(sensor_config, seed=seed))
+    sensor = builder.AddSystem(MocapSensor(sensor_config, seed=seed))
     noise = builder.AddSystem(RandomSource(RandomDistribution.kGaussian, NOISE_SIZE, sensor_config.period_s))
-    noise.set_name("LrfSensorNoise")
+    noise.set_name("SensorNoise")
     builder.Connect(noise.get_output_port(0), sensor.get_noise_input_port())
     return sensor
