@@ -27,8 +27,9 @@ import numpy as np
 
 from systems import lipm
 from systems.lipm import TH, THD, XD, YD, X, Y
-from systems.recorded_phases import ankle_contact, median3, phases_from_contacts
 from systems.paper_tables import TABLE_I_PROCESS_STD, TABLE_I_UNITS, TABLE_II_PREDICTION_RMSE
+from systems.recorded_phases import ankle_contact, median3, phases_from_contacts
+from systems.sampling import interp_columns
 
 
 
@@ -185,7 +186,7 @@ def resample_motion(motion, dt: float) -> Motion:
         if a is None:
             return None
         a = np.asarray(a, dtype=float)
-        return np.column_stack([np.interp(t, motion.t, a[:, j]) for j in range(a.shape[1])])
+        return interp_columns(t, motion.t, a)
 
     return Motion(
         t=t, waist_pose=interp(motion.waist_pose), left_foot=interp(motion.left_foot),
@@ -363,7 +364,7 @@ def evaluate_prediction(truth_t, truth_pose, truth_single_support, sample_t, pre
         mask = ss_at_sample & (tf <= truth_t[-1]) & (sample_t >= truth_t[0] + warmup_s)
         if predicted_ss is not None:
             mask &= np.asarray(predicted_ss, dtype=bool)
-        true_f = np.column_stack([np.interp(tf, truth_t, pose[:, j]) for j in range(3)])
+        true_f = interp_columns(tf, truth_t, pose)
         rows = {}
         for name, states in (("lipm", predicted_states), ("cv", baseline_states)):
             p = states[:, n - 1][:, [X, Y, TH]]

@@ -35,6 +35,7 @@ import numpy as np
 
 from systems import lipm
 from systems.paper_tables import TABLE_I_PROCESS_STD
+from systems.sampling import interp_columns
 
 TAKES = ("04", "14", "15")
 
@@ -182,7 +183,7 @@ def clean_trajectory(traj, pelvis_m=GLITCH_PELVIS_M, yaw_deg=GLITCH_YAW_DEG, foo
         blend |= (t > ta - step_blend_s) & (t < ta + step_blend_s)
     if blend.any():
         keep = ~blend
-        pelvis = np.column_stack([np.interp(t, t[keep], pelvis[keep, j]) for j in range(3)])
+        pelvis = interp_columns(t, t[keep], pelvis[keep])
         yaw = np.interp(t, t[keep], yaw[keep])
     lf, bl = repair_glitches(t, traj.lfoot, foot_m)
     rf, br = repair_glitches(t, traj.rfoot, foot_m)

@@ -34,6 +34,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from systems.sampling import interp_columns
+
 REQUIRED_KEYS = ("t", "leader_waist_pose", "leader_left_foot", "leader_right_foot", "leader_phase", "robot_pose")
 OPTIONAL_KEYS = ("leader_tracked_frame", "predicted_target", "current_target")
 
@@ -260,7 +262,7 @@ def follower_track(trajectory, t) -> Dict[str, np.ndarray]:
 
     def at(a):
         a = np.asarray(a, dtype=float)
-        return np.column_stack([np.interp(t, trajectory.t - t0, a[:, j]) for j in range(a.shape[1])])
+        return interp_columns(t, trajectory.t - t0, a)
 
     return {"pelvis": at(trajectory.waist_pose), "left_foot": at(trajectory.lfoot[:, :2]),
             "right_foot": at(trajectory.rfoot[:, :2])}

@@ -19,6 +19,7 @@ from diagrams.trajectory_csv import RecordedTrajectory, read_trajectory_csv
 from systems import lipm
 from systems.leader import LeaderMotion, generate_leader_motion, leader_motion_from_samples
 from systems.recorded_phases import recorded_phases
+from systems.sampling import interp_columns
 
 
 def recorded_leader_motion(trajectory: RecordedTrajectory, z_c: float) -> LeaderMotion:
@@ -37,7 +38,7 @@ def recorded_leader_motion(trajectory: RecordedTrajectory, z_c: float) -> Leader
         grid = np.arange(0.0, t[-1] + 1e-9, dt)
 
         def resample(a):
-            return np.column_stack([np.interp(grid, t, a[:, j]) for j in range(a.shape[1])])
+            return interp_columns(grid, t, a)
 
         waist, left, right, t = resample(waist), resample(left), resample(right), grid
     support, double_support = recorded_phases(t, left, right)

@@ -301,7 +301,7 @@ def validate(config: ScenarioConfig) -> None:
         raise ScenarioError(
             "estimator.swing_speed_on_mps must exceed estimator.swing_speed_off_mps >= 0, got "
             f"{est.swing_speed_on_mps} and {est.swing_speed_off_mps}")
-    lift_off = getattr(est, "lift_off_displacement_m", 0.0)
+    lift_off = est.lift_off_displacement_m
     if not (math.isfinite(lift_off) and lift_off >= 0):
         raise ScenarioError(f"estimator.lift_off_displacement_m must be non-negative, got {lift_off}")
     from systems.choreography import FIGURES

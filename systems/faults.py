@@ -24,6 +24,8 @@ from typing import Iterable, List, Optional
 
 import numpy as np
 
+from systems.sampling import interp_columns
+
 _FAR = 1.0e3  # an occluded leg's circle is moved this far away (beyond every scanner's DMAX)
 
 
@@ -93,7 +95,7 @@ class DelayLine:
         ts, xs = self.t[ok], self.x[ok]
         order = np.argsort(ts)
         ts, xs = ts[order], xs[order]
-        return np.array([np.interp(t, ts, xs[:, j]) for j in range(9)])
+        return interp_columns([t], ts, xs)[0]
 
 
 def max_delay(faults) -> float:

@@ -240,7 +240,7 @@ class LrfScanSensor(LeafSystem):
         tracker = _Tracker(LrfPerception(self._perception_config), np.random.default_rng(int(seed)))
         self._tracker_index = self.DeclareAbstractState(AbstractValue.Make(tracker))
         # Injected faults (sensor.faults, systems/faults.py); a delay needs the truth's history.
-        self._faults = list(getattr(config, "faults", []))
+        self._faults = list(config.faults)
         self._delay_index = None
         if _faults.max_delay(self._faults) > 0:
             self._delay_index = self.DeclareAbstractState(AbstractValue.Make(

@@ -39,8 +39,9 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import RandomSource
 
 from systems.faults import FaultConfig
-from systems.lrf_scan_sensor import LrfSensorConfig
 from systems import faults as _faults
+from systems.lrf_scan_sensor import LrfSensorConfig
+from systems.sampling import interp_columns
 
 # Order of the noise vector: waist x, y, heading; left foot x, y; right foot x, y.
 NOISE_SIZE = 7
@@ -156,7 +157,7 @@ def sample_motion(t, waist_pose, left_foot, right_foot, config: SensorConfig, rn
 
     def interp(a):
         a = np.asarray(a, dtype=float)
-        return np.column_stack([np.interp(t_samples, t, a[:, j]) for j in range(a.shape[1])])
+        return interp_columns(t_samples, t, a)
 
     if rng is None:
         normals = np.zeros((len(t_samples), NOISE_SIZE))
@@ -199,7 +200,7 @@ class MocapSensor(LeafSystem):
         self._groups = (self.DeclareDiscreteState(3), self.DeclareDiscreteState(4), self.DeclareDiscreteState(2))
         self._feet_index = self._groups[1]
         # Injected faults (sensor.faults, systems/faults.py); a delay needs the truth's history.
-        self._faults = list(getattr(config, "faults", []))
+        self._faults = list(config.faults)
         self._delay_index = None
         if _faults.max_delay(self._faults) > 0:
             self._delay_index = self.DeclareAbstractState(AbstractValue.Make(

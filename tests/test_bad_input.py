@@ -1,4 +1,4 @@
-"""Issue 8: bad input at the edges, through the real entry point (`python -m pbdr` in a
+"""Bad input at the edges, through the real entry point (`python -m pbdr` in a
 subprocess): exit code 2, exactly one line on stderr that names the file or key and the
 problem, never a traceback, and no run folder left behind."""
 

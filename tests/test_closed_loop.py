@@ -53,7 +53,7 @@ def test_bound_counter_sees_a_violation_that_is_there():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 11])
 def test_sim_velocity_meets_the_papers_figures(seed):
-    """Issue 4, paper Sect. V-A: "less than 1 cm in about 2 seconds and then keeping it down";
+    """Paper Sect. V-A: "less than 1 cm in about 2 seconds and then keeping it down";
     RMS after 2 s < 5 mm, no bound broken, no failed solve.
 
     "Keeping it down" is read as: at or above 1 cm in at most 2% of the samples after 2 s,

@@ -25,6 +25,7 @@ from systems import lipm
 from systems.estimator import DancerEstimator, EstimatorCore, run_core
 from systems.mocap_sensor import sample_motion
 from systems.phase import PhaseDetector
+from test_predictor import brute_force_rollout  # the independent rollout of lipm.step
 
 
 @pytest.fixture(scope="module")
@@ -32,18 +33,6 @@ def config():
     return load_scenario("sim-velocity")
 
 
-def _brute_force(x0_cop, cop, swing0_cop, v_s, dt, n, params):
-    """Independent loop calling lipm.step, the swing foot moving at constant velocity."""
-    out = []
-    x = np.array(x0_cop, dtype=float)
-    for j in range(n):
-        p_s = np.array([swing0_cop[0] + v_s[0] * j * dt, swing0_cop[1] + v_s[1] * j * dt])
-        x = lipm.step(x, p_s, dt, params)
-        w = x.copy()
-        w[0] += cop[0]
-        w[2] += cop[1]
-        out.append(w)
-    return np.array(out)
 
 
 def _params(config, N=None, keep_baseline=False, **settings):
@@ -82,7 +71,7 @@ def test_core_prediction_in_single_support_is_the_rollout_of_its_estimate(config
             assert core.lead_s == pytest.approx(lead, abs=1e-12)
             if compensate:
                 x_cop = lipm.step(x_cop, swing, lead, core.params)
-            ref = _brute_force(x_cop, core.cop, swing + v_s * lead, v_s, core.dt, core.N, core.params)
+            ref = brute_force_rollout(x_cop, core.cop, swing + v_s * lead, v_s, core.dt, core.N, core.params)
             assert np.allclose(core.predicted_states, ref, atol=1e-12)
             d = config.controller.d
             assert np.allclose(core.predicted_target,

@@ -9,7 +9,7 @@ from systems.predictor import (constant_velocity_rows, predict_constant_velocity
 
 
 
-def _brute_force(x0_cop, cop, swing0_cop, v_s, dt, n, params):
+def brute_force_rollout(x0_cop, cop, swing0_cop, v_s, dt, n, params):
     """Independent loop calling lipm.step, the swing foot moving at constant velocity."""
     out = []
     x = np.array(x0_cop, dtype=float)
@@ -31,7 +31,7 @@ def test_predictor_equals_brute_force_rollout():
     v_s = np.array([1.4, -0.2])
     out = np.zeros((30, 6))
     predict_single_support(x0, cop, swing0, v_s, 0.01, 30, params, out)
-    assert np.allclose(out, _brute_force(x0, cop, swing0, v_s, 0.01, 30, params), rtol=0, atol=1e-12)
+    assert np.allclose(out, brute_force_rollout(x0, cop, swing0, v_s, 0.01, 30, params), rtol=0, atol=1e-12)
 
 
 def test_constant_velocity_predictor():
@@ -50,7 +50,7 @@ def test_float_rows_equal_the_array_forms_and_tracked_frames():
     rows, targets = [], []
     single_support_rows(lipm.affine_step(0.01, params), x0, -0.3, 0.12, 1.4, -0.2, 30, 2.0, -1.0, rows, targets, 0.3)
     states = np.reshape(rows, (30, 6))
-    np.testing.assert_allclose(states, _brute_force(x0, [2.0, -1.0], [-0.3, 0.12], [1.4, -0.2], 0.01, 30, params),
+    np.testing.assert_allclose(states, brute_force_rollout(x0, [2.0, -1.0], [-0.3, 0.12], [1.4, -0.2], 0.01, 30, params),
                                rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.reshape(targets, (30, 3)),
                                lipm.tracked_frame(states[:, [0, 2]], states[:, 4], 0.3), rtol=0, atol=1e-12)

@@ -1,4 +1,4 @@
-"""Issue 8: property tests (hypothesis) of the MPC's command bounds, the QP against an
+"""Property tests (hypothesis) of the MPC's command bounds, the QP against an
 independently built program, the frame conversions of systems/lipm.py, and the estimator's
 finiteness under random measurement streams with dropouts and garbage.
 
