@@ -249,6 +249,11 @@ class PhaseDetector:
             return
         if math.isnan(fit[1]) or d <= ONSET_FIT_M[1] or math.isnan(self._t_land):
             return
+        if not d > fit[1]:
+            # not growing from the first level (a foot that jumped and stopped, a recording
+            # glitch): no cubic onset to fit; this swing teaches no rhythm
+            fit[1] = math.nan
+            return
         ca, cb = fit[1] ** (1.0 / 3.0), d ** (1.0 / 3.0)
         t0 = fit[0] - (t - fit[0]) * ca / (cb - ca)
         fit[1] = math.nan  # done for this swing

@@ -226,3 +226,27 @@ def test_state_layout_names_every_value_it_saves():
     other = PhaseDetector(0.05, 0.035, lift_off_m=0.001, rhythm_lift_off=True)
     other.load(saved)
     np.testing.assert_array_equal(np.array(other.state_values()), saved)
+
+
+def test_a_foot_that_jumps_and_stops_does_not_break_the_onset_fit():
+    """A recorded foot can jump several mm in one frame and then stand still (retargeting,
+    a marker swap): two equal displacements above both fit levels once made the onset fit
+    divide by zero (CMU salsa takes 04 and 14 through experiment-velocity)."""
+    from systems.phase import PhaseDetector
+
+    det = PhaseDetector(0.05, 0.035, rhythm_lift_off=True)
+    dt = 0.01
+    left, right = [0.0, 0.1], [0.0, -0.1]
+    t = 0.0
+    still = [0.0, 0.0, 0.0, 0.0]
+    for _ in range(20):  # both feet down
+        det.update(t, left + right, still); t += dt
+    for k in range(20):  # the right foot steps 0.2 m forward and lands
+        right = [0.01 * (k + 1), -0.1]
+        det.update(t, left + right, [0.0, 0.0, 1.0, 0.0]); t += dt
+    for _ in range(20):
+        det.update(t, left + right, still); t += dt
+    left = [0.006, 0.1]  # the left foot jumps 6 mm in one frame and stops there
+    for _ in range(5):
+        det.update(t, left + right, [0.6, 0.0, 0.0, 0.0]); t += dt
+    assert all(math.isfinite(v) or math.isnan(v) for v in det.state_values())
