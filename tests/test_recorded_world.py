@@ -101,3 +101,27 @@ def test_the_recorded_world_follows_the_robot_path_of_the_simulated_one():
     assert path.max() < 0.005
     assert rec_metrics["bound_violations"] == 0
     assert set(rec_metrics["target_beyond_bounds_share"]) == {"velocity", "acceleration", "yaw_rate"}
+
+
+@pytest.mark.slow
+def test_a_leader_exported_by_pbdr_leader_replays_to_the_same_robot_path_over_12_s(tmp_path):
+    """The recorded world's acceptance: `pbdr leader` exported (100 Hz CSV) and replayed with
+    `pbdr simulate --trajectory` gives the simulated run's robot path to 5 mm over 12 s,
+    same scenario and seed. (The paper's almost greedy MPC amplifies the export's 1 um
+    rounding: 4.0 mm at 9.7 s measured, where the simulated run has its one excursion.)"""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    run = [sys.executable, "-m", "pbdr"]
+    subprocess.run(run + ["leader", "--scenario", "sim-velocity", "--duration", "14", "--out", str(tmp_path / "l")],
+                   cwd=root, check=True, capture_output=True)
+    for name, extra in (("sim", ["--scenario", "sim-velocity"]),
+                        ("rec", ["--trajectory", str(tmp_path / "l" / "leader.csv")])):
+        subprocess.run(run + ["simulate", *extra, "--duration", "12", "--quiet", "--no-figures",
+                              "--out", str(tmp_path / name)], cwd=root, check=True, capture_output=True)
+    a, b = np.load(tmp_path / "sim" / "log.npz"), np.load(tmp_path / "rec" / "log.npz")
+    n = min(len(a["t"]), len(b["t"]))
+    assert a["t"][n - 1] >= 11.99
+    path = np.hypot(*(a["robot_pose"][:n, :2] - b["robot_pose"][:n, :2]).T)
+    assert path.max() <= 0.005
