@@ -29,7 +29,7 @@ program (`systems.mpc.hessian_scale`). Each row's "max |du0|" is its largest fir
 Clarabel solution of the same step (per axis, in command units), "viol" its largest bound
 violation of the full solution.
 
-Then the closed loop (`diagrams.simulate.simulate`, sim-velocity): simulated seconds per
+Then the closed loop (`analysis.runs.simulate`, sim-velocity): simulated seconds per
 wall second, and wall time against duration and N. With `--settings`, the OSQP settings
 evidence table (iterations and accuracy against Clarabel for variants of rho, eps,
 adaptive rho, polishing, warm start).
@@ -598,7 +598,7 @@ def main(argv=None) -> int:
         loop_block_table(duration_s=10.0 if args.quick else 60.0)
         print()
     if not args.no_loop:
-        print("Closed loop, sim-velocity (diagrams.simulate.simulate)")
+        print("Closed loop, sim-velocity (analysis.runs.simulate)")
         if args.quick:
             closed_loop_table(durations=(10.0,), Ns=(10,), n_duration=10.0)
         else:
