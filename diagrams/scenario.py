@@ -120,15 +120,19 @@ class HilConfig:
     # The sensor samples this far into each period over LCM (clear of the world's loggers
     # at the period's start), added to sensor.offset_s.
     sample_offset_s: float = 0.005
-    # The follower's event offsets over LCM, after the sample: right after it has crossed
-    # the link (loopback takes ~0.1 ms), instead of the simulated loop's estimator.offset_s
-    # and controller.offset_s.
-    estimator_offset_s: float = 0.0004
-    controller_offset_s: float = 0.0005
-    # From the controller's event to its command's arrival at the base (compute and link;
-    # ~0.6 ms here, `pbdr hil`'s latency less controller_offset_s): the base's measured pose
-    # is predicted that far ahead (systems/base_state_predictor.py); 0 = off.
-    actuation_delay_s: float = 0.0006
+    # The follower's event offsets over LCM, after the sample (instead of the simulated
+    # loop's estimator.offset_s and controller.offset_s): late enough that the sample has
+    # crossed the link (loopback ~0.1 ms, the world's own work before it, the follower's
+    # poll) in all but rare periods. Measured over 20 s runs of sim-velocity: at 0.4 / 0.5 ms
+    # 24-193 of 1899 periods were missed (the command then answers the sample before), at
+    # 0.8 / 0.9 ms 0-1, at the same median latency (the compute after the event dominates).
+    estimator_offset_s: float = 0.0008
+    controller_offset_s: float = 0.0009
+    # From the controller's event to its command's arrival at the base (the estimator's and
+    # the MPC's compute and the link: `pbdr hil`'s median latency, ~2.3 ms, less
+    # controller_offset_s): the base's measured pose is predicted that far ahead
+    # (systems/base_state_predictor.py); 0 = off.
+    actuation_delay_s: float = 0.0014
     # Both processes start their clocks at the same wall time, this long after launch.
     start_delay_s: float = 4.0
     # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator
