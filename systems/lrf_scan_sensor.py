@@ -37,16 +37,12 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
 from systems import faults as _faults
+from systems import measurement
 from systems.lrf_scan import LeaderBody, LrfMountConfig, ScannerParams, simulate_scans
 from systems.perception import LrfPerception, PerceptionConfig, PerceptionOutput
 
 # Uniforms per scan from which the scan's numpy Generator is seeded.
 SEED_SIZE = 2
-# Layout of the measurement discrete state (as the mocap sensor's).
-_WAIST = slice(0, 3)
-_FEET = slice(3, 7)
-_STATUS = slice(7, 9)
-_STATE_SIZE = 9
 
 
 @dataclasses.dataclass
@@ -184,7 +180,7 @@ def held_measurement(out: PerceptionOutput, previous: np.ndarray, t: float) -> n
     fresh = np.concatenate([out.waist_pose, out.feet])
     ok = np.isfinite(fresh)
     values[:7][ok] = fresh[ok]
-    values[_STATUS] = (1.0 if out.valid else 0.0, t)
+    values[measurement.STATUS] = (1.0 if out.valid else 0.0, t)
     return values
 
 
@@ -235,7 +231,7 @@ class LrfScanSensor(LeafSystem):
         self._rfoot_in = self.DeclareVectorInputPort("right_foot", 3)
         self._robot_in = self.DeclareVectorInputPort("robot_pose", 3)
         self._seed_in = self.DeclareVectorInputPort("noise_seed", SEED_SIZE)
-        self._meas_index = self.DeclareDiscreteState(_STATE_SIZE)
+        self._meas_index = self.DeclareDiscreteState(measurement.SIZE)
         self._scan_index = self.DeclareDiscreteState(self._n_scan)
         tracker = _Tracker(LrfPerception(self._perception_config), np.random.default_rng(int(seed)))
         self._tracker_index = self.DeclareAbstractState(AbstractValue.Make(tracker))
@@ -246,8 +242,7 @@ class LrfScanSensor(LeafSystem):
             self._delay_index = self.DeclareAbstractState(AbstractValue.Make(
                 _faults.DelayLine(_faults.max_delay(self._faults), config.period_s)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period_s, config.offset_s, self._sample)
-        for name, block in (("measured_waist_pose", _WAIST), ("measured_feet", _FEET),
-                            ("measurement_status", _STATUS)):
+        for name, block in measurement.PORTS:
             self.DeclareVectorOutputPort(name, block.stop - block.start, self._out(block),
                                          prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("scan", self._n_scan, self._calc_scan,
@@ -302,8 +297,9 @@ class LrfScanSensor(LeafSystem):
         previous = context.get_discrete_state(self._meas_index).value()
         values = held_measurement(out, previous, t)
         if self._faults:
-            values[_WAIST], values[_FEET], values[7] = _faults.apply_measurement_faults(
-                t, values[_WAIST], values[_FEET], values[7], self._faults)
+            m = measurement
+            values[m.WAIST], values[m.FEET], values[m.VALID] = _faults.apply_measurement_faults(
+                t, values[m.WAIST], values[m.FEET], values[m.VALID], self._faults)
         state.get_mutable_discrete_state(self._meas_index).set_value(values)
         state.get_mutable_discrete_state(self._scan_index).set_value(flatten_scans(scans, self._mounts))
 

@@ -38,19 +38,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import RandomSource
 
-from systems.faults import FaultConfig
 from systems import faults as _faults
+from systems import measurement
+from systems.faults import FaultConfig
 from systems.lrf_scan_sensor import LrfSensorConfig
 from systems.sampling import interp_columns
 
 # Order of the noise vector: waist x, y, heading; left foot x, y; right foot x, y.
 NOISE_SIZE = 7
-# Layout of a measurement (waist, feet, status) as `_measure` returns it. The discrete state
-# holds it as three groups, one per output port (state output ports: no Python callback).
-_WAIST = slice(0, 3)
-_FEET = slice(3, 7)
-_STATUS = slice(7, 9)
-_STATE_SIZE = 9
 
 
 @dataclasses.dataclass
@@ -232,7 +227,8 @@ class MocapSensor(LeafSystem):
     def _sample_discrete(self, context, discrete_state):
         if self._faults:
             values = self._measure(context, None)
-            waist, feet, status = values[_WAIST], values[_FEET], values[_STATUS]
+            m = measurement
+            waist, feet, status = values[m.WAIST], values[m.FEET], values[m.STATUS]
         else:  # `measure_mocap`'s arithmetic (truth + normals * std) in fewer numpy calls
             truth = self._truth
             truth[0:3] = self._waist_in.Eval(context)
@@ -249,7 +245,7 @@ class MocapSensor(LeafSystem):
         line = state.get_mutable_abstract_state(self._delay_index).get_value()
         values = self._measure(context, line)
         discrete = state.get_mutable_discrete_state()
-        for index, rows in zip(self._groups, (_WAIST, _FEET, _STATUS)):
+        for index, rows in zip(self._groups, (measurement.WAIST, measurement.FEET, measurement.STATUS)):
             discrete.get_mutable_vector(index).SetFromVector(values[rows])
 
     def _measure(self, context, line):
@@ -263,10 +259,10 @@ class MocapSensor(LeafSystem):
         if self._faults:
             previous = context.get_discrete_state(self._feet_index).value()
             waist, feet, valid = _faults.apply_measurement_faults(t, waist, feet, valid, self._faults, previous)
-        values = np.empty(_STATE_SIZE)
-        values[_WAIST] = waist
-        values[_FEET] = feet
-        values[_STATUS] = (valid, t)
+        values = np.empty(measurement.SIZE)
+        values[measurement.WAIST] = waist
+        values[measurement.FEET] = feet
+        values[measurement.STATUS] = (valid, t)
         return values
 
 
