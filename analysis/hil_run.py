@@ -127,14 +127,12 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     def follower_failed():
         return child.poll() is not None and child.returncode != 0 and not killed[0]
 
-    wall = time.perf_counter()
     try:
         log = run_realtime(world, duration, start_at=start_at, seed=scenario.sim.seed, monitor=monitor,
                            should_stop=follower_failed, integrator=simulator_config(scenario))
     finally:
         if child.poll() is None and killed[0]:
             child.kill()
-    wall = time.perf_counter() - wall - max(0.0, start_at - time.time())
     try:
         _, err = child.communicate(timeout=30.0)
     except subprocess.TimeoutExpired:

@@ -11,7 +11,6 @@ read in place from ../shared/data/cmu_salsa (mocap.cs.cmu.edu, subjects 60 and 6
 """
 
 import argparse
-import math
 import sys
 from pathlib import Path
 

@@ -17,9 +17,10 @@ import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import VectorLogSink
 
 from diagrams import params
+from diagrams.logging import log_ports
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import add_estimator
 from systems.leader import LeaderMotion, add_leader
@@ -37,7 +38,8 @@ class EstimationHandles:
     leader: LeafSystem
     sensor: LeafSystem
     estimator: LeafSystem
-    loggers: Dict[str, VectorLogSink]
+    logger: VectorLogSink
+    rows: Dict[str, slice]
 
 
 def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,
@@ -65,14 +67,11 @@ def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderM
         builder.Connect(leader.GetOutputPort("tracked_frame"), sensor.GetInputPort("robot_pose"))
     for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
         builder.Connect(sensor.GetOutputPort(name), estimator.GetInputPort(name))
-    loggers = {}
-    for name in ESTIMATOR_SIGNALS:
-        logger = LogVectorOutput(estimator.GetOutputPort(name), builder, config.controller.dt)
-        logger.set_name(f"log_{name}")
-        loggers[name] = logger
+    logger, rows = log_ports(builder, {name: estimator.GetOutputPort(name) for name in ESTIMATOR_SIGNALS},
+                             config.controller.dt)
     diagram = builder.Build()
     diagram.set_name("EstimationDiagram")
-    return diagram, EstimationHandles(leader=leader, sensor=sensor, estimator=estimator, loggers=loggers)
+    return diagram, EstimationHandles(leader=leader, sensor=sensor, estimator=estimator, logger=logger, rows=rows)
 
 
 def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,
@@ -102,9 +101,10 @@ def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion
     if motion is not None:
         end = min(end, float(motion.t[-1]))
     simulator.AdvanceTo(end)
-    data = {name: handles.loggers[name].FindLog(simulator.get_context()) for name in ESTIMATOR_SIGNALS}
-    t = np.array(data[ESTIMATOR_SIGNALS[0]].sample_times())
-    rows = {name: np.array(d.data()).T for name, d in data.items()}
+    data = handles.logger.FindLog(simulator.get_context())
+    t = np.array(data.sample_times())
+    values = np.array(data.data()).T
+    rows = {name: values[:, handles.rows[name]] for name in ESTIMATOR_SIGNALS}
     n = rows["predicted_states"].shape[1] // 6
     phase = rows["estimated_phase"]
     return {

@@ -11,12 +11,13 @@ period instead of one per signal.
 import dataclasses
 from typing import Dict
 
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import VectorLogSink
 
 from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from diagrams.follower import add_follower
+from diagrams.logging import log_ports
 from systems.leader import PORT_SLICES, add_leader
 from systems.mocap_sensor import add_sensor
 from systems.omnibase import add_omnibase
@@ -98,24 +99,17 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         signals["lrf_scan"] = ("sensor", "scan")
     log_slices = {}
     if log:
-        ports, start, sample_start = [], 0, None
+        # the leader's signals from its `sample` port, once for all of them
+        ports = {"leader_sample": leader.GetOutputPort("sample")}
+        ports.update({log_name: sources[block].GetOutputPort(port)
+                      for log_name, (block, port) in signals.items() if block != "leader"})
+        logger, rows = log_ports(builder, ports, config.controller.dt)
+        sample = rows.pop("leader_sample")
         for log_name, (block, port) in signals.items():
             if block == "leader":
-                if sample_start is None:  # the leader's `sample` port, once, for all its signals
-                    ports.append(leader.GetOutputPort("sample"))
-                    sample_start, start = start, start + ports[-1].size()
-                rows = PORT_SLICES[port]
-                log_slices[log_name] = slice(sample_start + rows.start, sample_start + rows.stop)
-            else:
-                ports.append(sources[block].GetOutputPort(port))
-                log_slices[log_name] = slice(start, start + ports[-1].size())
-                start += ports[-1].size()
-        mux = builder.AddSystem(Multiplexer([p.size() for p in ports]))
-        mux.set_name("log_signals")
-        for i, p in enumerate(ports):
-            connect(p, mux.get_input_port(i))
-        logger = LogVectorOutput(mux.get_output_port(0), builder, config.controller.dt)
-        logger.set_name("log_all")
+                within = PORT_SLICES[port]
+                log_slices[log_name] = slice(sample.start + within.start, sample.start + within.stop)
+        log_slices.update(rows)
         loggers = {log_name: logger for log_name in signals}
     diagram = builder.Build()
     diagram.set_name("FollowDiagram")

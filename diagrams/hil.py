@@ -26,11 +26,12 @@ from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import (ConstantVectorSource, Demultiplexer, LogVectorOutput, MatrixGain, Multiplexer,
+from pydrake.systems.primitives import (ConstantVectorSource, Demultiplexer, MatrixGain, Multiplexer,
                                         ZeroOrderHold)
 
 from diagrams import params
 from diagrams.follower import add_follower
+from diagrams.logging import log_ports
 from diagrams.scenario import ScenarioConfig
 from drake import lcmt_drake_signal
 from systems.base_state_predictor import BaseStatePredictor
@@ -98,17 +99,6 @@ def _poll(builder, period_s: float) -> None:
     builder.Connect(source.get_output_port(0), hold.get_input_port(0))
 
 
-def _logger(builder, ports, period_s):
-    """One VectorLogSink of the concatenated ports; returns (logger, {name: rows})."""
-    mux = builder.AddSystem(Multiplexer([p.size() for p in ports.values()]))
-    rows, start = {}, 0
-    for i, (name, port) in enumerate(ports.items()):
-        builder.Connect(port, mux.get_input_port(i))
-        rows[name] = slice(start, start + port.size())
-        start += port.size()
-    return LogVectorOutput(mux.get_output_port(0), builder, period_s), rows
-
-
 @dataclasses.dataclass
 class LcmSide:
     """One side of the boundary: its diagram, logger and blocks by name."""
@@ -163,8 +153,8 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     builder.Connect(base.GetOutputPort("robot_velocity"), watchdog.GetInputPort("robot_velocity"))
     builder.Connect(watchdog.GetOutputPort("command"), base.GetInputPort("command"))
     blocks = dict(leader=leader, sensor=sensor, base=base, watchdog=watchdog, command_decoder=decoder)
-    logger, rows = _logger(builder, {name: blocks[b].GetOutputPort(p) for name, (b, p) in WORLD_SIGNALS.items()},
-                           c.dt)
+    logger, rows = log_ports(builder, {name: blocks[b].GetOutputPort(p) for name, (b, p) in WORLD_SIGNALS.items()},
+                             c.dt)
     diagram = builder.Build()
     diagram.set_name("World")
     return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
@@ -202,7 +192,7 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     c = config.controller
     publisher = _publisher(builder, "PBDR_COMMAND", lcm_system, c.dt, c.offset_s + config.hil.publish_delay_s)
     builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
-    logger, rows = _logger(builder, {name: follower.GetOutputPort(name) for name in FOLLOWER_SIGNALS}, c.dt)
+    logger, rows = log_ports(builder, {name: follower.GetOutputPort(name) for name in FOLLOWER_SIGNALS}, c.dt)
     diagram = builder.Build()
     diagram.set_name("FollowerOverLcm")
     return LcmSide(diagram=diagram, logger=logger, rows=rows,

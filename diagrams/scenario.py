@@ -23,9 +23,9 @@ from pydrake.systems.analysis import SimulatorConfig
 # The sections that configure one block are defined beside the block (the scenario composes them).
 from systems.estimator import EstimatorConfig
 from systems.faults import FaultConfig
-from systems.leader import LeaderConfig, LeaderVariabilityConfig
+from systems.leader import LeaderConfig, LeaderVariabilityConfig  # noqa: F401 (a section of leader)
 from systems.lipm import DancerParams
-from systems.mocap_sensor import SensorConfig, SensorNoiseConfig
+from systems.mocap_sensor import SensorConfig, SensorNoiseConfig  # noqa: F401 (a section of sensor)
 from systems.lrf_scan_sensor import LrfSensorConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"

@@ -9,7 +9,6 @@ Metrics, figures and run folders are the analysis layer's (`analysis.runs`).
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator

@@ -28,7 +28,7 @@ the context (a deep copy, which continues exactly as the original: tests/test_pe
 import copy
 import dataclasses
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import TYPE_CHECKING, Dict, List, Optional, Tuple
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -40,6 +40,9 @@ from systems import faults as _faults
 from systems import measurement
 from systems.lrf_scan import LeaderBody, LrfMountConfig, ScannerParams, simulate_scans
 from systems.perception import LrfPerception, PerceptionConfig, PerceptionOutput
+
+if TYPE_CHECKING:  # the sensor section lives with the mocap sensor, which imports this module
+    from systems.mocap_sensor import SensorConfig
 
 # Uniforms per scan from which the scan's numpy Generator is seeded.
 SEED_SIZE = 2

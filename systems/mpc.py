@@ -18,7 +18,7 @@ import numpy as np
 from pydrake.solvers import MathematicalProgram
 
 from systems.faults import active
-from systems.follower_base import STATE_SIZE, ControllerParams, FaultWindow, FollowerBase
+from systems.follower_base import ControllerParams, FollowerBase
 from systems.lipm import wrap_angle
 from systems.mpc_qp import AffineUpdate, MpcQp
 from systems.omnibase import command_kind_of_controller

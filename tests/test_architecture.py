@@ -10,8 +10,6 @@
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("systems", "diagrams", "analysis", "pbdr")
 # package -> the packages it must not import

@@ -76,6 +76,7 @@ def test_the_brake_brings_the_base_to_rest_within_every_bound(kind, u):
     else:
         speed, accel, jerk = velocity[rows:], c, np.diff(c, axis=0) / DT
     tol = 1.0 + 1e-6
+    assert np.all(np.abs(speed) <= BOUNDS.v_max * tol + 1e-9)
     assert np.all(np.abs(accel) <= BOUNDS.a_max * tol + 1e-9)
     assert np.all(np.abs(jerk) <= BOUNDS.j_max * tol + 1e-9)
     # slows down: at most the speed gained while the acceleration is ramped to zero at the jerk bound

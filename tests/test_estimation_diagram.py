@@ -7,8 +7,6 @@ predictions mean that the diagram's event timing (sensor offset, estimator offse
 taken once and in order) hands each sample to the estimator as the core's loop does.
 """
 
-import dataclasses
-
 import numpy as np
 import pytest
 

@@ -2,7 +2,6 @@
 coasting (systems/gating.py), the MPC's fallback, and one short closed-loop run per fault
 (zero bound violations, finite logs, recovery within the stated bound)."""
 
-import dataclasses
 import math
 
 import numpy as np

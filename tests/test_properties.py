@@ -4,7 +4,6 @@ finiteness under random measurement streams with dropouts and garbage.
 
 Example counts are kept small (the file runs in well under 30 s)."""
 
-import copy
 import math
 
 import numpy as np
