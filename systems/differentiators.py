@@ -43,7 +43,34 @@ def _nan_to_none(t: float):
     return None if math.isnan(t) else t
 
 
-class FilteredDifferentiator:
+class _FloatState:
+    """What the two differentiators kept in Python floats share: copies of their value and
+    last sample as arrays, the time of the last sample, `save` and `update` over `push`."""
+
+    @property
+    def value(self) -> np.ndarray:
+        return np.array(self.value_list)
+
+    @property
+    def position(self) -> np.ndarray:
+        return np.array(self._pos)
+
+    @property
+    def last_time(self):
+        """The time of the last sample [s], None before the first."""
+        return self._t
+
+    def save(self, out) -> None:
+        """Writes the state into out (state_size,)."""
+        out[:self.state_size] = self.state_values()
+
+    def update(self, t: float, p) -> np.ndarray:
+        """Feeds the sample p (n,) taken at time t; returns the derivative estimate (a copy)."""
+        self.push(t, as_floats(p))
+        return self.value
+
+
+class FilteredDifferentiator(_FloatState):
     """Causal filtered differentiation of vector samples: the backward difference
     (p_k - p_{k-1}) / h_k through `order` cascaded first-order low-passes of cut-off f_c,
     y_k = a y_{k-1} + (1 - a) u_k with a = exp(-2 pi f_c h_k), h_k the actual sample spacing.
@@ -70,19 +97,6 @@ class FilteredDifferentiator:
         self.reset()
 
     @property
-    def value(self) -> np.ndarray:
-        return np.array(self.value_list)
-
-    @property
-    def position(self) -> np.ndarray:
-        return np.array(self._pos)
-
-    @property
-    def last_time(self):
-        """The time of the last sample [s], None before the first."""
-        return self._t
-
-    @property
     def stages(self) -> np.ndarray:
         """(order, n) the low-passes' outputs (a copy; the last is `value`)."""
         return np.array(self._stages)
@@ -96,10 +110,6 @@ class FilteredDifferentiator:
         (nan: none yet) and `ready`."""
         return [*chain.from_iterable(self._stages), *self._pos, math.nan if self._t is None else self._t,
                 float(self.ready)]
-
-    def save(self, out) -> None:
-        """Writes the filter's state into out (state_size,)."""
-        out[:self.state_size] = self.state_values()
 
     def load(self, v) -> None:
         """Restores the state written by `save`."""
@@ -116,11 +126,6 @@ class FilteredDifferentiator:
         self.value_list = self._stages[-1]
         self._t = None
         self.ready = False
-
-    def update(self, t: float, p) -> np.ndarray:
-        """Feeds the sample p (n,) taken at time t; returns the derivative estimate (a copy)."""
-        self.push(t, as_floats(p))
-        return self.value
 
     def push(self, t: float, p: list) -> list:
         """`update` for a list of floats p; returns `value_list`."""
@@ -278,7 +283,7 @@ class PolynomialDifferentiator:
         self.ready = True
 
 
-class KalmanDifferentiator:
+class KalmanDifferentiator(_FloatState):
     """Causal filtered differentiation by a Kalman filter on a constant-acceleration model per
     axis (state: position, velocity, acceleration; white jerk of spectral density jerk_std^2;
     the measured position with white noise noise_std). Unbiased, without lag, for constant
@@ -321,25 +326,12 @@ class KalmanDifferentiator:
         return np.array(self._P).reshape(self.n, 3, 3)
 
     @property
-    def value(self) -> np.ndarray:
-        return np.array(self.value_list)
-
-    @property
     def smoothed(self) -> np.ndarray:
         return np.array(self.smoothed_list)
 
     @property
     def acceleration(self) -> np.ndarray:
         return np.array(self._acc)
-
-    @property
-    def position(self) -> np.ndarray:
-        return np.array(self._pos)
-
-    @property
-    def last_time(self):
-        """The time of the last sample [s], None before the first."""
-        return self._t
 
     @property
     def state_size(self) -> int:
@@ -349,9 +341,6 @@ class KalmanDifferentiator:
         """The state `save` writes, as a list of floats."""
         return [*chain.from_iterable(self._x), *chain.from_iterable(self._P), *self.value_list, *self.smoothed_list,
                 *self._acc, *self._pos, math.nan if self._t is None else self._t, float(self.ready)]
-
-    def save(self, out) -> None:
-        out[:self.state_size] = self.state_values()
 
     def load(self, v) -> None:
         v = as_floats(v)
@@ -375,11 +364,6 @@ class KalmanDifferentiator:
         self._acc = [0.0] * n
         self._t = None
         self.ready = False
-
-    def update(self, t: float, p) -> np.ndarray:
-        """Feeds the sample p (n,) taken at time t; returns the derivative estimate (a copy)."""
-        self.push(t, as_floats(p))
-        return self.value
 
     def push(self, t: float, p: list) -> list:
         """`update` for a list of floats p; returns `value_list`."""
