@@ -7,11 +7,15 @@ The world (leader, sensor, base and its watchdog; `diagrams.hil.build_world`) ru
 process; `pbdr follower` (the follower diagram of `pbdr simulate` between LCM channels) in a
 child process; both clocks start at the same wall time. Writes the usual run folder: the
 world's log joined with the follower's, metrics.json with the closed-loop keys plus
-`command_latency_ms_p50`, `command_latency_ms_p99` (from a sample's time stamp to the world
-receiving the command that answers it) and `missed_periods` (control periods after the
-control start in which no new command arrived), scenario.yaml, run.json, figures.
+`command_latency_ms_p50`, `command_latency_ms_p99` (from a sample's time stamp to the
+command that answers it arriving at the world's socket: the kernel's receive time,
+`diagrams.lcm_tap`), `command_applied_latency_ms_*` (to the world's simulator taking it in
+and applying it to the base, at its next step) and `missed_periods` (control periods after
+the control start whose sample no command answered within the period), scenario.yaml,
+run.json, figures.
 """
 
+import math
 import os
 import signal
 import subprocess
@@ -24,12 +28,17 @@ import numpy as np
 from analysis.metrics import compute_metrics
 from analysis.run_folder import provenance, write_json
 from diagrams.hil import build_world, command_arrivals, lcm_interface, run_realtime
+from diagrams.lcm_tap import ArrivalTap
 from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
+from systems.lcm_signal import SignalMessage, decode
+
+# How often the world reads the arrival tap (its socket buffer holds about a second).
+TAP_DRAIN_PERIOD_S = 0.05
 
 
 def latency_metrics(arrivals, wall_start: float, control_start_s: float, period_s: float,
-                    duration_s: float) -> dict:
+                    duration_s: float, prefix: str = "command_latency") -> dict:
     """The HIL timing keys of metrics.json from the world's record of command arrivals.
 
     The latency of a command is its arrival's wall time less the wall time of the sample it
@@ -42,6 +51,7 @@ def latency_metrics(arrivals, wall_start: float, control_start_s: float, period_
         control_start_s: commands before it are not scored.
         period_s: the control period.
         duration_s: the run's length.
+        prefix: of the latency keys (`prefix`_ms_p50, _ms_p99, _ms_max).
     """
     a = np.array([row for row in arrivals if np.isfinite(row[0]) and row[1] >= control_start_s], dtype=float)
     latency_ms = 1000.0 * (a[:, 2] - wall_start - a[:, 0]) if a.size else np.zeros(0)
@@ -54,9 +64,9 @@ def latency_metrics(arrivals, wall_start: float, control_start_s: float, period_
         on_time = latency_ms < 1000.0 * period_s
         got[k[on_time & (k >= 0) & (k < len(periods))]] = True
     return {
-        "command_latency_ms_p50": float(np.percentile(latency_ms, 50)) if latency_ms.size else None,
-        "command_latency_ms_p99": float(np.percentile(latency_ms, 99)) if latency_ms.size else None,
-        "command_latency_ms_max": float(np.max(latency_ms)) if latency_ms.size else None,
+        f"{prefix}_ms_p50": float(np.percentile(latency_ms, 50)) if latency_ms.size else None,
+        f"{prefix}_ms_p99": float(np.percentile(latency_ms, 99)) if latency_ms.size else None,
+        f"{prefix}_ms_max": float(np.max(latency_ms)) if latency_ms.size else None,
         "commands_received": int(len(a)),
         # control periods whose sample no command answered within the period
         "missed_periods": int(np.sum(~got)),
@@ -115,11 +125,16 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
                                                    follower_log),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     world = build_world(scenario, lcm_interface(scenario.hil.lcm_url))
-    record, arrivals = command_arrivals(world)
+    record, pickups = command_arrivals(world)
+    tap = ArrivalTap(scenario.hil.lcm_url, "PBDR_COMMAND")
     killed = [False]
+    drained = [0.0]
 
     def monitor(context):
         record(context)
+        if context.get_time() - drained[0] >= TAP_DRAIN_PERIOD_S:
+            drained[0] = context.get_time()
+            tap.drain()
         if kill_follower_at_s is not None and not killed[0] and context.get_time() >= kill_follower_at_s:
             child.send_signal(signal.SIGKILL)
             killed[0] = True
@@ -140,8 +155,24 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         _, err = child.communicate()
     if child.returncode != 0 and not killed[0]:
         raise RuntimeError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
-    timing = latency_metrics(arrivals, float(log["wall_start"][0]), scenario.sim.control_start_s,
-                             scenario.controller.dt, float(log["t"][-1]) if len(log["t"]) else 0.0)
+    tap.drain()
+    tapped = tap.available
+    tap.close()
+    wall_start = float(log["wall_start"][0])
+    end_s = float(log["t"][-1]) if len(log["t"]) else 0.0
+    applied = latency_metrics(pickups, wall_start, scenario.sim.control_start_s, scenario.controller.dt, end_s,
+                              prefix="command_applied_latency")
+    if tapped:
+        arrivals = []
+        for wall, payload in tap.arrivals:
+            value = decode("PBDR_COMMAND", SignalMessage.decode(payload), [math.nan] * 5)
+            arrivals.append((float(value[3]), wall - wall_start, wall))
+        timing = latency_metrics(arrivals, wall_start, scenario.sim.control_start_s, scenario.controller.dt, end_s)
+        timing["command_latency_source"] = "kernel receive time at the world's socket"
+    else:  # not multicast: the world's pickup is the best arrival time there is
+        timing = latency_metrics(pickups, wall_start, scenario.sim.control_start_s, scenario.controller.dt, end_s)
+        timing["command_latency_source"] = "the world's simulator step that took it in"
+    timing.update({k: v for k, v in applied.items() if k.startswith("command_applied_latency")})
     metrics = dict(timing)
     if follower_log.is_file():
         with np.load(follower_log) as data:
@@ -171,10 +202,11 @@ def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start
                  log_file=None) -> None:
     """`pbdr follower`: the follower alone over LCM in real time (for a real base, or the
     child of `run_hil`); writes its log to `log_file` if given."""
-    from diagrams.hil import build_follower_side
+    from diagrams.hil import build_follower_side, run_sample_clocked
 
-    side = build_follower_side(scenario, lcm_interface(url))
-    log = run_realtime(side, duration_s, start_at=start_at, seed=scenario.sim.seed)
+    lcm = lcm_interface(url)
+    side = build_follower_side(scenario, lcm)
+    log = run_sample_clocked(side, lcm, scenario, duration_s, start_at=start_at, seed=scenario.sim.seed)
     if log_file is not None:
         tmp = Path(str(log_file) + ".part.npz")
         np.savez_compressed(tmp, **log)

@@ -33,8 +33,8 @@ from diagrams import params
 from diagrams.follower import add_follower
 from diagrams.logging import log_ports
 from diagrams.scenario import ScenarioConfig
-from drake import lcmt_drake_signal
 from systems.base_state_predictor import BaseStatePredictor
+from systems.lcm_signal import SignalMessage
 from systems.command_watchdog import CommandWatchdog, WatchdogParams
 from systems.lcm_decoder import SignalDecoder
 from systems.lcm_encoder import SignalEncoder
@@ -81,12 +81,12 @@ def over_lcm(config: ScenarioConfig) -> ScenarioConfig:
 
 
 def _publisher(builder, channel, lcm, period_s, offset_s):
-    return builder.AddSystem(LcmPublisherSystem.Make(channel=channel, lcm_type=lcmt_drake_signal, lcm=lcm,
+    return builder.AddSystem(LcmPublisherSystem.Make(channel=channel, lcm_type=SignalMessage, lcm=lcm,
                                                      publish_period=period_s, publish_offset=offset_s))
 
 
 def _subscriber(builder, channel, lcm):
-    return builder.AddSystem(LcmSubscriberSystem.Make(channel=channel, lcm_type=lcmt_drake_signal, lcm=lcm))
+    return builder.AddSystem(LcmSubscriberSystem.Make(channel=channel, lcm_type=SignalMessage, lcm=lcm))
 
 
 def _poll(builder, period_s: float) -> None:
@@ -165,7 +165,6 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     config = over_lcm(config)
     builder = DiagramBuilder()
     lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
-    _poll(builder, config.hil.poll_period_s)
     follower, inside = add_follower(builder, config)
     subscriber = _subscriber(builder, "PBDR_MEASUREMENT", lcm_system)
     decoder = builder.AddSystem(SignalDecoder("PBDR_MEASUREMENT", NO_MEASUREMENT))
@@ -248,6 +247,81 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     gc.disable()
     try:
         simulator.AdvanceTo(duration_s)
+    finally:
+        gc.enable()
+    data = side.logger.FindLog(simulator.get_context())
+    values = np.array(data.data()).T
+    log = {name: values[:, rows] for name, rows in side.rows.items()}
+    log["t"] = np.array(data.sample_times())
+    log["wall_start"] = np.array([wall_start])
+    log["steps"] = np.array([simulator.get_num_steps_taken()])
+    return log
+
+
+def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, duration_s: float, *,
+                       start_at: Optional[float] = None, seed: int = 0) -> dict:
+    """Simulates the follower side clocked by its samples, and returns its log.
+
+    The follower waits on the link; when a sample arrives (PBDR_MEASUREMENT, sent at t on
+    the world's clock, hil.publish_delay_s after the sample) and the base state of the same
+    period (PBDR_BASE_STATE, or after hil.base_state_wait_s without it), its clock is
+    advanced to t plus the controller's offset after the sample: the estimator, the MPC and
+    the command's publication (hil.publish_delay_s after the controller) run at once, in the
+    time of the sample they answer. The simulator keeps
+    `set_target_realtime_rate(1.0)`: the follower never runs ahead of the wall clock. No
+    sample for a second beyond the run's end (the world is gone) ends the run.
+
+    Args:
+        side: `build_follower_side(config, lcm)`.
+        lcm: the DrakeLcm of its LcmInterfaceSystem.
+        config: the scenario it was built from.
+        duration_s: the follower's clock stops here.
+        start_at: wall time (time.time()) of the clock's 0 (the world's); None: now.
+        seed: `SetRandomContext` seed.
+
+    Returns:
+        dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
+    """
+    from pydrake.common import RandomGenerator
+
+    # the newest message's time stamp (`timestamp`, the world's clock when it was sent) per
+    # channel: always increasing, also through dropouts and delayed samples
+    newest = {"PBDR_MEASUREMENT": -math.inf, "PBDR_BASE_STATE": -math.inf}
+
+    def stamp_of(channel):
+        def take(data):
+            newest[channel] = max(newest[channel], 1e-6 * SignalMessage.decode(data).timestamp)
+        return take
+
+    for channel in newest:
+        lcm.Subscribe(channel, stamp_of(channel))
+    h, c = config.hil, over_lcm(config).controller
+    # from a sample's publication to the command's publish event, on the follower's clock
+    lead_s = (c.offset_s - over_lcm(config).sensor.offset_s) % c.dt + 1e-6
+    simulator = Simulator(side.diagram)
+    context = simulator.get_mutable_context()
+    side.diagram.SetRandomContext(context, RandomGenerator(seed))
+    simulator.set_target_realtime_rate(1.0)
+    simulator.Initialize()
+    if start_at is not None:
+        time.sleep(max(0.0, start_at - time.time()))
+    simulator.ResetStatistics()
+    wall_start = time.time()
+    gc.collect()
+    gc.disable()
+    done = -math.inf
+    try:
+        while context.get_time() < duration_s:
+            lcm.HandleSubscriptions(10)
+            t = newest["PBDR_MEASUREMENT"]
+            if t > done:
+                wait_until = time.time() + h.base_state_wait_s
+                while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
+                    lcm.HandleSubscriptions(0)
+                done = t
+                simulator.AdvanceTo(min(t + lead_s, duration_s))
+            elif time.time() - wall_start > duration_s + 1.0:
+                break
     finally:
         gc.enable()
     data = side.logger.FindLog(simulator.get_context())

@@ -120,23 +120,26 @@ class HilConfig:
     # The sensor samples this far into each period over LCM (clear of the world's loggers
     # at the period's start), added to sensor.offset_s.
     sample_offset_s: float = 0.005
-    # The follower's event offsets over LCM, after the sample (instead of the simulated
-    # loop's estimator.offset_s and controller.offset_s): late enough that the sample has
-    # crossed the link (loopback ~0.1 ms, the world's own work before it, the follower's
-    # poll) in all but rare periods. Measured over 20 s runs of sim-velocity: at 0.4 / 0.5 ms
-    # 24-193 of 1899 periods were missed (the command then answers the sample before), at
-    # 0.8 / 0.9 ms 0-1, at the same median latency (the compute after the event dominates).
-    estimator_offset_s: float = 0.0008
-    controller_offset_s: float = 0.0009
-    # From the controller's event to its command's arrival at the base (the estimator's and
-    # the MPC's compute and the link: `pbdr hil`'s median latency, ~2.3 ms, less
-    # controller_offset_s): the base's measured pose is predicted that far ahead
+    # The follower is clocked by its samples (diagrams/hil.py, `run_sample_clocked`): it
+    # advances its clock to each sample's time stamp as soon as the sample has arrived, so its
+    # estimator and MPC run at once rather than at a fixed wall time after the sample. Their
+    # event offsets after the sample over LCM (instead of the simulated loop's
+    # estimator.offset_s and controller.offset_s) only order them on that clock.
+    estimator_offset_s: float = 0.000001
+    controller_offset_s: float = 0.000002
+    # The follower waits at most this long after a sample for the base state of the same
+    # period (both are published at once; a real base may send its state at other times).
+    base_state_wait_s: float = 0.0005
+    # From the controller's event to its command's effect at the base (the estimator's and
+    # the MPC's compute, the link and the world's pickup: `pbdr hil`'s
+    # command_applied_latency_ms_p50): the base's measured pose is predicted that far ahead
     # (systems/base_state_predictor.py); 0 = off.
     actuation_delay_s: float = 0.0014
     # Both processes start their clocks at the same wall time, this long after launch.
     start_delay_s: float = 4.0
     # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator
-    # steps, so each side ticks this often to see a message within this long of its arrival.
+    # steps, so the world ticks this often to apply a command within this long of its
+    # arrival (the follower needs no tick: it waits on the link).
     poll_period_s: float = 0.0002
 
 

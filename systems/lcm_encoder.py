@@ -11,7 +11,7 @@ class SignalEncoder(LeafSystem):
 
     Input port `value`: the channel's coordinates (`systems.lcm_signal.CHANNELS`, SI) in
     order, less `time_coordinate` if one is given.
-    Output port `message` (abstract `lcmt_drake_signal`, `timestamp` the context time in us;
+    Output port `message` (abstract `SignalMessage`: `lcmt_drake_signal`, `timestamp` the context time in us;
     the `time_coordinate`, if any, holds the context time in s).
     No state, no events: the publisher's period decides when it is read.
 

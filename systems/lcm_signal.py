@@ -6,10 +6,15 @@ wire (`lcm-spy` shows the names) and a reader can check it got what it expects. 
 and their coordinates are `CHANNELS`; the README's table is made from it.
 
 Pure functions (`encode`, `decode`); the Drake blocks that call them are
-`systems.lcm_encoder.SignalEncoder` and `systems.lcm_decoder.SignalDecoder`.
+`systems.lcm_encoder.SignalEncoder` and `systems.lcm_decoder.SignalDecoder`. In the blocks'
+ports a message is a `SignalMessage`: `lcmt_drake_signal` on the wire, but immutable by
+convention, so the copies Drake makes of abstract values (of the subscriber's state at every
+update, of the encoder's output) are the object itself rather than a `copy.deepcopy` (about
+80 us each: half of the follower's period over LCM went there).
 """
 
 import math
+import struct
 
 import numpy as np
 from drake import lcmt_drake_signal
@@ -26,14 +31,50 @@ CHANNELS = {
 }
 
 
-def encode(channel: str, values, time_s: float) -> lcmt_drake_signal:
+# The type's fingerprint: the first 8 bytes of every encoded message.
+_FINGERPRINT = lcmt_drake_signal().encode()[:8]
+
+
+class SignalMessage(lcmt_drake_signal):
+    """An `lcmt_drake_signal` that is never changed once made (`encode` and `decode` make
+    them; nothing assigns to their fields afterwards), so copying one returns it. Its wire
+    format is `lcmt_drake_signal`'s: any LCM tool reads it as that type."""
+
+    __slots__ = ()
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    @staticmethod
+    def decode(data: bytes) -> "SignalMessage":
+        """The message of `data` (lcmt_drake_signal's fingerprint and encoding)."""
+        if data[:8] != _FINGERPRINT:
+            raise ValueError("Decode error: not an lcmt_drake_signal")
+        message = SignalMessage()
+        dim = struct.unpack_from(">i", data, 8)[0]
+        message.dim = dim
+        message.val = struct.unpack_from(f">{dim}d", data, 12)
+        at, coords = 12 + 8 * dim, []
+        for _ in range(dim):
+            size = struct.unpack_from(">I", data, at)[0]
+            coords.append(data[at + 4:at + 3 + size].decode("utf-8", "replace"))
+            at += 4 + size
+        message.coord = coords
+        message.timestamp = struct.unpack_from(">q", data, at)[0]
+        return message
+
+
+def encode(channel: str, values, time_s: float) -> SignalMessage:
     """The message of `channel` holding `values` (in CHANNELS order), stamped `time_s`
     (`timestamp` in microseconds)."""
     coords = CHANNELS[channel][1]
     values = [float(v) for v in values]
     if len(values) != len(coords):
         raise ValueError(f"{channel} holds {len(coords)} values, got {len(values)}")
-    message = lcmt_drake_signal()
+    message = SignalMessage()
     message.dim = len(coords)
     message.val = values
     message.coord = list(coords)

@@ -82,3 +82,48 @@ def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path):
     assert metrics["mpc_failures"] == 0
     assert metrics["commands_received"] > 0.9 * metrics["scored_periods"]
     assert metrics["pos_err_mean_m"] < 0.02  # following, not lost (timing on a shared machine varies)
+
+
+def test_the_signal_message_reads_and_writes_lcmt_drake_signal_bytes():
+    import copy
+
+    from drake import lcmt_drake_signal
+    from systems.lcm_signal import SignalMessage
+
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=len(CHANNELS["PBDR_COMMAND"][1]))
+    ours = encode("PBDR_COMMAND", values, 2.5)
+    theirs = lcmt_drake_signal.decode(ours.encode())  # Drake's generated decoder
+    assert np.array_equal(theirs.val, values) and theirs.timestamp == 2_500_000
+    assert list(theirs.coord) == list(CHANNELS["PBDR_COMMAND"][1])
+    back = SignalMessage.decode(theirs.encode())
+    assert np.array_equal(back.val, values) and list(back.coord) == list(theirs.coord)
+    assert back.timestamp == theirs.timestamp and back.encode() == theirs.encode()
+    assert copy.deepcopy(back) is back  # immutable: Drake's copies of abstract values are free
+    with pytest.raises(ValueError):
+        SignalMessage.decode(b"\0" * 8 + back.encode()[8:])
+
+
+def test_the_arrival_tap_stamps_each_message_of_its_channel_when_it_arrives():
+    import time
+
+    from diagrams.lcm_tap import ArrivalTap
+    from systems.lcm_signal import SignalMessage
+
+    url = "udpm://239.255.76.67:7671?ttl=0"  # a port of its own: a `pbdr hil` may be running
+    tap = ArrivalTap(url, "PBDR_COMMAND")
+    assert tap.available
+    lcm = lcm_interface(url)
+    sent = []
+    for k in range(3):
+        message = encode("PBDR_COMMAND", [0.0, 0.0, 0.0, k, k], k)
+        sent.append(time.time())
+        lcm.Publish("PBDR_COMMAND", message.encode())
+        lcm.Publish("PBDR_MEASUREMENT", encode("PBDR_MEASUREMENT", np.zeros(9), k).encode())
+        time.sleep(0.02)
+    time.sleep(0.05)  # read long after the arrivals: the kernel's stamps still tell them
+    got = tap.drain()
+    tap.close()
+    assert [SignalMessage.decode(p).val[3] for _, p in got] == [0.0, 1.0, 2.0]  # its channel only
+    for (arrived, _), at in zip(got, sent):
+        assert at <= arrived < at + 0.01
