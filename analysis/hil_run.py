@@ -144,7 +144,8 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
 
     try:
         log = run_realtime(world, duration, start_at=start_at, seed=scenario.sim.seed, monitor=monitor,
-                           should_stop=follower_failed, integrator=simulator_config(scenario))
+                           should_stop=follower_failed, integrator=simulator_config(scenario),
+                           priority=scenario.hil.realtime_priority)
     finally:
         if child.poll() is None and killed[0]:
             child.kill()

@@ -15,9 +15,11 @@ crossed the link). `pbdr follower` runs the follower side alone, for a real base
 drivers speak these channels.
 """
 
+import contextlib
 import dataclasses
 import gc
 import math
+import os
 import time
 from typing import Callable, Dict, List, Optional
 
@@ -97,6 +99,30 @@ def _poll(builder, period_s: float) -> None:
     hold = builder.AddSystem(ZeroOrderHold(period_s, 1))
     hold.set_name("lcm_poll")
     builder.Connect(source.get_output_port(0), hold.get_input_port(0))
+
+
+@contextlib.contextmanager
+def realtime_scheduling(priority: int):
+    """Runs the block under SCHED_FIFO at `priority` (1-99; 0 = leave the scheduling alone),
+    then restores the process's policy. Where the OS refuses (no CAP_SYS_NICE), the block
+    runs as it is: the run goes on, only less protected from other processes' load.
+
+    Yields:
+        True when the real-time policy is in force.
+    """
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        yield False
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except OSError:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, policy, param)
 
 
 @dataclasses.dataclass
@@ -200,7 +226,7 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
 
 def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] = None, seed: int = 0,
                  monitor: Optional[Callable] = None, should_stop: Optional[Callable[[], bool]] = None,
-                 integrator=None) -> dict:
+                 integrator=None, priority: int = 0) -> dict:
     """Simulates one side in real time and returns its log.
 
     Args:
@@ -212,6 +238,7 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
         should_stop: polled after every step; True ends the run early.
         integrator: a SimulatorConfig for the continuous state (the world's base:
             `diagrams.simulate.simulator_config(scenario)`), None: Drake's default.
+        priority: SCHED_FIFO priority while it runs (`realtime_scheduling`; 0: none).
 
     Returns:
         dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
@@ -246,7 +273,8 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     gc.collect()
     gc.disable()
     try:
-        simulator.AdvanceTo(duration_s)
+        with realtime_scheduling(priority):
+            simulator.AdvanceTo(duration_s)
     finally:
         gc.enable()
     data = side.logger.FindLog(simulator.get_context())
@@ -309,19 +337,9 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     wall_start = time.time()
     gc.collect()
     gc.disable()
-    done = -math.inf
     try:
-        while context.get_time() < duration_s:
-            lcm.HandleSubscriptions(10)
-            t = newest["PBDR_MEASUREMENT"]
-            if t > done:
-                wait_until = time.time() + h.base_state_wait_s
-                while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
-                    lcm.HandleSubscriptions(0)
-                done = t
-                simulator.AdvanceTo(min(t + lead_s, duration_s))
-            elif time.time() - wall_start > duration_s + 1.0:
-                break
+        with realtime_scheduling(h.realtime_priority):
+            _follow_samples(simulator, lcm, newest, lead_s, duration_s, h.base_state_wait_s, wall_start)
     finally:
         gc.enable()
     data = side.logger.FindLog(simulator.get_context())
@@ -331,6 +349,23 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     log["wall_start"] = np.array([wall_start])
     log["steps"] = np.array([simulator.get_num_steps_taken()])
     return log
+
+
+def _follow_samples(simulator, lcm, newest, lead_s, duration_s, base_state_wait_s, wall_start):
+    """`run_sample_clocked`'s loop: wait on the link, advance at each new sample."""
+    context = simulator.get_context()
+    done = -math.inf
+    while context.get_time() < duration_s:
+        lcm.HandleSubscriptions(10)
+        t = newest["PBDR_MEASUREMENT"]
+        if t > done:
+            wait_until = time.time() + base_state_wait_s
+            while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
+                lcm.HandleSubscriptions(0)
+            done = t
+            simulator.AdvanceTo(min(t + lead_s, duration_s))
+        elif time.time() - wall_start > duration_s + 1.0:
+            break
 
 
 def lcm_interface(url: str) -> DrakeLcm:

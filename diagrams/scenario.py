@@ -137,6 +137,10 @@ class HilConfig:
     actuation_delay_s: float = 0.0014
     # Both processes start their clocks at the same wall time, this long after launch.
     start_delay_s: float = 4.0
+    # SCHED_FIFO priority of both processes while they run (1-99; 0 = the OS's default
+    # scheduling): shields the link's timing from other load on the machine; ignored where the
+    # OS refuses it (no CAP_SYS_NICE).
+    realtime_priority: int = 0
     # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator
     # steps, so the world ticks this often to apply a command within this long of its
     # arrival (the follower needs no tick: it waits on the link).
@@ -321,6 +325,24 @@ def validate(config: ScenarioConfig) -> None:
         if seed is not None and not 0 <= seed < 2**32:
             raise ScenarioError(f"{key} must be a non-negative integer below 2^32, got {seed}")
     _validate_faults(config.sensor)
+    _validate_hil(config.hil)
+
+
+def _validate_hil(hil: HilConfig) -> None:
+    if not (isinstance(hil.lcm_url, str) and "://" in hil.lcm_url):
+        raise ScenarioError(f"hil.lcm_url must be an LCM URL such as udpm://239.255.76.67:7667?ttl=0, got {hil.lcm_url!r}")
+    for key in ("publish_delay_s", "sample_offset_s", "estimator_offset_s", "controller_offset_s",
+                "base_state_wait_s", "actuation_delay_s", "start_delay_s"):
+        value = getattr(hil, key)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ScenarioError(f"hil.{key} must be non-negative, got {value!r}")
+    if not (isinstance(hil.poll_period_s, (int, float)) and hil.poll_period_s > 0):
+        raise ScenarioError(f"hil.poll_period_s must be positive, got {hil.poll_period_s!r}")
+    if hil.controller_offset_s < hil.estimator_offset_s:
+        raise ScenarioError("hil.controller_offset_s must not be before hil.estimator_offset_s")
+    p = hil.realtime_priority
+    if not (isinstance(p, int) and not isinstance(p, bool) and 0 <= p <= 99):
+        raise ScenarioError(f"hil.realtime_priority must be an integer from 0 to 99, got {p!r}")
 
 
 FAULT_KINDS = ("dropout", "spurious", "occlusion", "delay", "heading_flip", "outlier", "garbage",

@@ -91,6 +91,9 @@ CASES = [
     ("set-zero-horizon", "simulate --scenario sim-velocity --set controller.N=0", ["controller.N must be positive"]),
     ("set-negative-bound", "simulate --scenario sim-velocity --set controller.v_max=[1,-1,1]", ["controller.v_max[1]"]),
     ("set-fault-not-list", "simulate --scenario sim-velocity --set sensor.faults=3", ["sensor.faults"]),
+    ("set-hil-priority", "hil --scenario sim-velocity --set hil.realtime_priority=120", ["hil.realtime_priority"]),
+    ("set-hil-url", "hil --scenario sim-velocity --set hil.lcm_url=nowhere", ["hil.lcm_url"]),
+    ("set-hil-wait", "follower --scenario sim-velocity --set hil.base_state_wait_s=-1", ["hil.base_state_wait_s"]),
     # command line values
     ("duration-negative", "simulate --scenario sim-velocity --duration -1", ["sim.duration_s must be positive"]),
     ("duration-nan", "simulate --scenario sim-velocity --duration nan", ["sim.duration_s"]),
@@ -149,7 +152,7 @@ def results(tmp_path_factory):
     def run(case):
         name, argv, _ = case
         args = [a.replace("{d}", str(d)) for a in argv.split()]
-        if args[0] in ("simulate", "predict", "leader", "diagram", "sweep") and "--out" not in args:
+        if args[0] in ("simulate", "predict", "leader", "diagram", "sweep", "hil") and "--out" not in args:
             args += ["--out", str(d / f"out-{name}")]
         proc = subprocess.run([sys.executable, "-m", "pbdr", *args], cwd=ROOT,
                               capture_output=True, text=True, timeout=120)

@@ -127,3 +127,19 @@ def test_the_arrival_tap_stamps_each_message_of_its_channel_when_it_arrives():
     assert [SignalMessage.decode(p).val[3] for _, p in got] == [0.0, 1.0, 2.0]  # its channel only
     for (arrived, _), at in zip(got, sent):
         assert at <= arrived < at + 0.01
+
+
+def test_realtime_scheduling_is_in_force_inside_and_restored_after():
+    import os
+
+    from diagrams.hil import realtime_scheduling
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    with realtime_scheduling(0) as granted:
+        assert granted is False and os.sched_getscheduler(0) == before[0]
+    with realtime_scheduling(7) as granted:
+        if granted:  # root or CAP_SYS_NICE; else the OS refused and nothing changed
+            assert os.sched_getscheduler(0) == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 7
+        else:
+            assert os.sched_getscheduler(0) == before[0]
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
