@@ -138,9 +138,12 @@ class HilConfig:
     # Both processes start their clocks at the same wall time, this long after launch.
     start_delay_s: float = 4.0
     # SCHED_FIFO priority of both processes while they run (1-99; 0 = the OS's default
-    # scheduling): shields the link's timing from other load on the machine; ignored where the
-    # OS refuses it (no CAP_SYS_NICE).
-    realtime_priority: int = 0
+    # scheduling), as a robot's control processes run: shields the link's timing from other
+    # load on the machine (20 s of sim-velocity beside two busy processes on this 2-core
+    # machine: at 0, latency p50 8.7 ms and 146 missed periods; at 20, 3.2 ms and 0). Ignored
+    # where the OS refuses it (no CAP_SYS_NICE); both processes mostly sleep, and Linux keeps
+    # 5% of each second for other processes whatever they do.
+    realtime_priority: int = 20
     # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator
     # steps, so the world ticks this often to apply a command within this long of its
     # arrival (the follower needs no tick: it waits on the link).
