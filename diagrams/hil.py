@@ -6,13 +6,16 @@
     Omnibase ◄─ CommandWatchdog ◄─ decode ◄─ PBDR_COMMAND ◄─ encode ◄┘  (diagrams.follower)
 
 Both sides are Drake diagrams with an `LcmInterfaceSystem` (`LcmSubscriberSystem` /
-`LcmPublisherSystem` per channel, `systems.lcm_signal.CHANNELS`), simulated in real time
-(`Simulator.set_target_realtime_rate(1.0)`), their clocks started at the same wall time
-(`run_realtime(..., start_at=)`), so a sample stamped t in the world is seen at t in the
-follower. The follower's diagram is the one `pbdr simulate` runs; over LCM its event offsets
-are `hil.estimator_offset_s` and `hil.controller_offset_s` after the sample (right after it has
-crossed the link). `pbdr follower` runs the follower side alone, for a real base whose
-drivers speak these channels.
+`LcmPublisherSystem` per channel, `systems.lcm_signal.CHANNELS`), simulated with
+`Simulator.set_target_realtime_rate(1.0)`, their clocks started at the same wall time
+(`start_at`), optionally under SCHED_FIFO (`hil.realtime_priority`). The world runs in real
+time (`run_realtime`). The follower is clocked by its samples (`run_sample_clocked`): it
+waits on the link and, as each sample arrives, advances its clock to the sample's time plus
+its event offsets (`hil.estimator_offset_s`, `hil.controller_offset_s`), so the estimator, the
+MPC and the command's publication run at once, in the time of the sample they answer, and
+never before the sample is there. The follower's diagram is the one `pbdr simulate` runs.
+`pbdr follower` runs the follower side alone, for a real base whose drivers speak these
+channels.
 """
 
 import contextlib
