@@ -566,9 +566,10 @@ def main(argv=None) -> int:
                     help="recorded control steps per (controller kind, N <= 10; half that for larger N)")
     ap.add_argument("--loop-N-solvers", nargs="+", default=["osqp_persistent"],
                     help="solvers of the closed-loop rows over N (osqp at N = 40 takes minutes)")
-    ap.add_argument("--N", type=int, nargs="+", default=list(DEFAULT_NS))
+    ap.add_argument("--N", type=int, nargs="+", default=list(DEFAULT_NS),
+                    help=f"horizons of the per-step table (default {' '.join(map(str, DEFAULT_NS))})")
     ap.add_argument("--quick", action="store_true", help="N = 10 only, 300 steps, short closed loop")
-    ap.add_argument("--no-cvxpy", action="store_true")
+    ap.add_argument("--no-cvxpy", action="store_true", help="leave cvxpy out of the per-step table (slow to build)")
     ap.add_argument("--no-loop", action="store_true", help="skip the closed-loop table")
     ap.add_argument("--no-step", action="store_true", help="skip the per-step table")
     ap.add_argument("--settings", action="store_true", help="also the OSQP settings evidence table")

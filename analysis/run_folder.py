@@ -7,6 +7,7 @@ crash or Ctrl-C leaves no half-written run behind and earlier runs stay intact.
 import contextlib
 import hashlib
 import json
+import os
 import platform
 import shutil
 import subprocess
@@ -30,6 +31,12 @@ def check_out_dir(out_dir, force: bool) -> Path:
     return out_dir
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_run_folder(out_dir, force: bool = False):
     """Yields a temporary folder that becomes `out_dir` when the block completes.
@@ -41,6 +48,7 @@ def atomic_run_folder(out_dir, force: bool = False):
     out_dir = check_out_dir(out_dir, force)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700; a run folder is the user's as any other
     try:
         yield tmp
     except BaseException:

@@ -10,6 +10,7 @@ takes a name or a path and optional `key.path=value` overrides.
 
 
 import dataclasses
+import difflib
 import math
 import os
 import re
@@ -380,22 +381,24 @@ def resolve_scenario_path(name_or_path: str) -> Path:
         return candidate
     shipped = SCENARIO_DIR / f"{name_or_path}.yaml"
     if not shipped.is_file():
-        names = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
-        raise ScenarioError(f"{name_or_path}: no such scenario (shipped: {names})")
+        shipped_names = sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+        close = difflib.get_close_matches(str(name_or_path), shipped_names, n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ScenarioError(f"{name_or_path}: no such scenario ({hint}shipped: {', '.join(shipped_names)})")
     return shipped
 
 
 def _parse_override(text: str):
     if "=" not in text:
-        raise ScenarioError(f"--set {text!r}: expected key.path=value")
+        raise ScenarioError(f"expected key.path=value, got {text!r}")
     key, value = text.split("=", 1)
     key = key.strip()
     if not key:
-        raise ScenarioError(f"--set {text!r}: empty key")
+        raise ScenarioError("empty key")
     try:
         parsed = _yaml_load(value) if value.strip() else ""
     except yaml.YAMLError as e:
-        raise ScenarioError(f"--set {key}: value is not YAML ({str(e).splitlines()[0]})") from None
+        raise ScenarioError(f"{key}: value is not YAML ({str(e).splitlines()[0]})") from None
     return key.split("."), parsed
 
 
@@ -405,14 +408,35 @@ def _apply_override(tree: dict, path: List[str], value, template) -> None:
     obj = template
     for i, part in enumerate(path):
         if not _is_section(obj) or part not in _field_names(obj):
-            raise ScenarioError(f"--set {'.'.join(path)}: no such key {'.'.join(path[: i + 1])!r}")
+            if not _is_section(obj):
+                raise ScenarioError(f"{'.'.join(path[:i])} is not a section")
+            raise ScenarioError(f"no such key {'.'.join(path[: i + 1])!r}"
+                                + _did_you_mean(path, i, template))
         obj = getattr(obj, part)
         if i == len(path) - 1:
             node[part] = value
         else:
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
-                raise ScenarioError(f"--set {'.'.join(path)}: {'.'.join(path[: i + 1])} is not a section")
+                raise ScenarioError(f"{'.'.join(path[: i + 1])} is not a section")
+
+
+def _did_you_mean(path: List[str], i: int, template) -> str:
+    """" (did you mean 'controller.N'?)" for a key path whose part i is unknown: the closest
+    name there, and the rest of the path where it exists in that section."""
+    node = template
+    for part in path[:i]:
+        node = getattr(node, part)
+    close = difflib.get_close_matches(path[i], sorted(_field_names(node)), n=1, cutoff=0.6)
+    if not close:
+        return ""
+    fixed, node = path[:i] + close, getattr(node, close[0])
+    for part in path[i + 1:]:
+        if not (_is_section(node) and part in _field_names(node)):
+            break
+        fixed.append(part)
+        node = getattr(node, part)
+    return f" (did you mean '{'.'.join(fixed)}'?)"
 
 
 def _field_names(template):
@@ -432,7 +456,9 @@ def _check_keys(tree: dict, template, prefix: str = "") -> None:
     for key, value in tree.items():
         if key not in names:
             where = f"section {prefix[:-1]!r}" if prefix else "the top level"
-            raise ScenarioError(f"unknown key '{prefix}{key}' in {where} (known: {', '.join(sorted(names))})")
+            close = difflib.get_close_matches(str(key), sorted(names), n=1, cutoff=0.6)
+            hint = f"did you mean '{prefix}{close[0]}'? " if close else ""
+            raise ScenarioError(f"unknown key '{prefix}{key}' in {where} ({hint}known: {', '.join(sorted(names))})")
         child = getattr(template, key)
         if f"{prefix}{key}" == "sensor.faults" and value is not None:
             if not isinstance(value, list):
@@ -499,39 +525,93 @@ def read_yaml_mapping(path: Path, error=ScenarioError, allow_empty: bool = True)
     return tree
 
 
-def load_scenario(name_or_path: str, overrides: Optional[List[str]] = None) -> ScenarioConfig:
+@dataclasses.dataclass(frozen=True)
+class Override:
+    """A `key.path=value` override and where it came from (for the error that names it).
+
+    Attributes:
+        text: "key.path=value", the value parsed as YAML.
+        source: how the user gave it, e.g. "--duration -1"; empty: "--set <text>".
+    """
+
+    text: str
+    source: str = ""
+
+    @property
+    def key(self) -> str:
+        return self.text.split("=", 1)[0].strip()
+
+    @property
+    def origin(self) -> str:
+        return self.source or f"--set {self.text}"
+
+
+def _as_override(item) -> Override:
+    return item if isinstance(item, Override) else Override(str(item))
+
+
+def _typed(tree: dict) -> "ScenarioConfig":
+    """The ScenarioConfig of a checked tree, validated (ScenarioError without a location)."""
+    try:
+        config = yaml_load_typed(schema=ScenarioConfig, data=yaml.safe_dump(tree))
+    except (RuntimeError, ValueError, TypeError, AssertionError, KeyError) as e:
+        raise ScenarioError(" ".join(str(e).split())) from None
+    validate(config)
+    return config
+
+
+def _culprit(message: str, overrides: List[Override]) -> Optional[Override]:
+    """The override a validation message is about: the last one whose key the message names
+    (the message starts with the key, e.g. "controller.N must be positive")."""
+    first = message.split(" ", 1)[0].rstrip(":")
+    for item in reversed(overrides):
+        key = item.key
+        if first == key or first.startswith(key + ".") or first.startswith(key + "[") \
+                or key.startswith(first + "."):
+            return item
+    return overrides[-1] if len(overrides) == 1 else None
+
+
+def load_scenario(name_or_path: str, overrides: Optional[List] = None) -> ScenarioConfig:
     """Loads a scenario by shipped name or file path, with `key.path=value` overrides.
 
     Args:
         name_or_path: a shipped scenario's name (e.g. "sim-velocity") or a YAML file.
-        overrides: strings "key.path=value", the value parsed as YAML.
+        overrides: strings "key.path=value" (the value parsed as YAML), or `Override`s that
+            also say where they came from.
 
     Returns:
         The validated ScenarioConfig.
 
     Raises:
-        ScenarioError: with a one-line message naming the file and the problem.
+        ScenarioError: with a one-line message naming where the bad value came from: the
+            file, or the override (`--set ...`, `--duration ...`) that made it bad.
     """
     path = resolve_scenario_path(name_or_path)
     tree = read_yaml_mapping(path, ScenarioError)
     tree.setdefault("name", path.stem)
     template = ScenarioConfig()
-    for text_override in overrides or []:
-        key_path, value = _parse_override(text_override)
-        _apply_override(tree, key_path, value, template)
+    items = [_as_override(o) for o in overrides or []]
+    # The file alone first: a problem there is the file's, whatever the overrides say.
     try:
         _check_keys(tree, template)
+        config = _typed(tree)
     except ScenarioError as e:
         raise ScenarioError(f"{path}: {e}") from None
-    try:
-        config = yaml_load_typed(schema=ScenarioConfig, data=yaml.safe_dump(tree))
-    except (RuntimeError, ValueError, TypeError, AssertionError, KeyError) as e:
-        message = " ".join(str(e).split())
-        raise ScenarioError(f"{path}: {message}") from None
-    try:
-        validate(config)
-    except ScenarioError as e:
-        raise ScenarioError(f"{path}: {e}") from None
+    if items:
+        for item in items:
+            try:
+                key_path, value = _parse_override(item.text)
+                _apply_override(tree, key_path, value, template)
+            except ScenarioError as e:
+                raise ScenarioError(f"{item.origin}: {e}") from None
+        try:
+            _check_keys(tree, template)
+            config = _typed(tree)
+        except ScenarioError as e:
+            culprit = _culprit(str(e), items)
+            where = culprit.origin if culprit else "the overrides (" + ", ".join(i.origin for i in items) + ")"
+            raise ScenarioError(f"{where} (on {path.name}): {e}") from None
     if config.leader.kind == "recorded":
         _cap_at_recording(config)
     return config

@@ -90,12 +90,14 @@ def read_trajectory_csv(path) -> RecordedTrajectory:
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise TrajectoryError(f"{path}: missing columns {', '.join(missing)}")
-    if len(lines) < 3:
-        raise TrajectoryError(f"{path}: needs at least two samples, got {len(lines) - 1}")
+    if len(lines) < 2:
+        raise TrajectoryError(f"{path}: needs at least two samples, got 0")
     try:
         data = np.loadtxt(io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2)
     except ValueError as e:
         raise TrajectoryError(f"{path}: not numeric ({' '.join(str(e).split())})") from None
+    if len(lines) < 3:
+        raise TrajectoryError(f"{path}: needs at least two samples, got {len(lines) - 1}")
     if data.shape[1] != len(header):
         raise TrajectoryError(f"{path}: rows have {data.shape[1]} values, header has {len(header)}")
     col = {name: data[:, header.index(name)] for name in COLUMNS}

@@ -7,6 +7,10 @@ Verbs:
   diagram    export the follow diagram as DOT, SVG and PNG
   sweep      Monte Carlo robustness over seeds and settings (local processes or Dask)
   view       replay a run in Meshcat (live, or a standalone HTML page)
+  hil        world and follower in two processes over LCM, in real time
+  follower   the follower alone over LCM (for a real base)
+  scenarios  the shipped scenarios, one line each
+  show       a scenario's resolved settings as YAML, with units and the paper's tables
   bench      speed of the MPC step against the alternatives, and of the closed loop
 
 Bad input (scenario, CSV, command line) gets one line on stderr and exit code 2.
@@ -22,9 +26,19 @@ PREDICT_DURATION_S = 30.0
 
 
 class _OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit code 2."""
+    """An ArgumentParser whose errors are one line and exit code 2, with a did-you-mean for
+    a mistyped verb or choice."""
 
     def error(self, message):
+        import difflib
+        import re
+
+        m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if m:
+            choices = re.findall(r"'([^']*)'", m.group(2))
+            close = difflib.get_close_matches(m.group(1), choices, n=1, cutoff=0.6)
+            if close:
+                message += f"; did you mean {close[0]!r}?"
         sys.stderr.write(f"{self.prog}: {message} (see --help)\n")
         sys.exit(EXIT_BAD_INPUT)
 
@@ -70,7 +84,11 @@ def _add_out_args(parser, default_name):
 
 
 def _parser():
-    parser = _OneLineParser(prog="pbdr", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _OneLineParser(prog="pbdr", description=__doc__.split("\n\n")[0],
+                            epilog="Bad input (scenario, CSV, command line) gets one line on stderr and exit "
+                                   "code 2. `pbdr VERB --help` for a verb's options; `pbdr bench --help` "
+                                   "for the benchmark's.",
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"pbdr {_version()}")
     verbs = parser.add_subparsers(dest="verb", required=True, parser_class=_OneLineParser)
 
@@ -89,7 +107,8 @@ def _parser():
     group.add_argument("--scenario", help="shipped scenario name or YAML file (its leader)")
     group.add_argument("--trajectory", type=Path, help="recorded motion in the trajectory CSV format")
     p.add_argument("--seed", type=int, default=None, help="random seed (sets sim.seed)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario value, parsed as YAML (repeatable)")
     p.add_argument("--horizons", type=_positive_seconds, nargs="+", default=[0.1, 0.2, 0.3],
                    help="prediction horizons T [s]")
     p.add_argument("--no-noise", action="store_true", help="feed the estimator noise-free measurements")
@@ -103,8 +122,18 @@ def _parser():
     _add_out_args(p, "leader")
 
     p = verbs.add_parser("diagram", help="export the follow diagram (DOT, SVG, PNG)")
-    _add_scenario_args(p)
+    p.add_argument("--scenario", required=True, help="shipped scenario name or YAML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario value, parsed as YAML (repeatable)")
     _add_out_args(p, "diagram")
+
+    p = verbs.add_parser("scenarios", help="the shipped scenarios, one line each")
+
+    p = verbs.add_parser("show", help="a scenario's resolved settings as YAML, with units and the paper's tables")
+    p.add_argument("scenario", metavar="NAME|FILE", help="shipped scenario name or YAML file")
+    p.add_argument("--seed", type=int, default=None, help="random seed (sets sim.seed)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario value, parsed as YAML (repeatable)")
     p = verbs.add_parser("view", help="replay a run in Meshcat (live, or a standalone HTML page)")
     p.add_argument("run_dir", type=Path, help="a run folder of pbdr simulate")
     p.add_argument("--html", type=Path, default=None, metavar="FILE", help="write a standalone page instead of serving")
@@ -141,23 +170,24 @@ def _parser():
 
 
 def _config(args):
-    from diagrams.scenario import ScenarioError, load_scenario
+    from diagrams.scenario import Override, ScenarioError, load_scenario
 
     overrides = []
     trajectory = getattr(args, "trajectory", None)
     if args.verb == "simulate":
         if trajectory is not None:
-            overrides += ["leader.kind=recorded", f"leader.trajectory={_yaml_string(trajectory.resolve())}"]
+            overrides += [Override("leader.kind=recorded", f"--trajectory {trajectory}"),
+                          Override(f"leader.trajectory={_yaml_string(trajectory.resolve())}", f"--trajectory {trajectory}")]
         elif args.scenario is None:
             raise ScenarioError("give --scenario NAME|FILE or --trajectory CSV")
-    overrides += list(args.overrides)
+    overrides += [Override(text) for text in args.overrides]
     if getattr(args, "seed", None) is not None:
-        overrides.append(f"sim.seed={args.seed}")
+        overrides.append(Override(f"sim.seed={args.seed}", f"--seed {args.seed}"))
     duration = getattr(args, "duration", None)
     if duration is None and args.verb == "predict":
         duration = PREDICT_DURATION_S
     if duration is not None:
-        overrides.append(f"sim.duration_s={duration}")
+        overrides.append(Override(f"sim.duration_s={duration}", f"--duration {duration:g}"))
     return load_scenario(args.scenario or "sim-velocity", overrides)
 
 
@@ -241,6 +271,21 @@ def _run(args) -> int:
                 f"[{100 * s['pos_err_mean_m_ci_low']:.2f}, {100 * s['pos_err_mean_m_ci_high']:.2f}], "
                 f"bound_violations {s['bound_violations']}"
             )
+        return 0
+
+    if args.verb == "scenarios":
+        from diagrams.scenario_doc import shipped_scenarios
+
+        rows = shipped_scenarios()
+        width = max(len(name) for name, _ in rows)
+        for name, line in rows:
+            print(f"{name:<{width}}  {line}")
+        return 0
+
+    if args.verb == "show":
+        from diagrams.scenario_doc import annotated_scenario
+
+        sys.stdout.write(annotated_scenario(_config(args)))
         return 0
 
     if args.verb == "follower":
