@@ -21,12 +21,13 @@ from typing import Dict
 
 import numpy as np
 
+from analysis.figures import FOOT_COLOURS
 from systems.leader import FOOT_LENGTH_M, FOOT_WIDTH_M, LeaderMotion, generate_leader_motion
 
 CSV_HEADER = "t,pelvis_x,pelvis_y,pelvis_z,pelvis_yaw,lfoot_x,lfoot_y,lfoot_z,rfoot_x,rfoot_y,rfoot_z"
 CSV_RATE_HZ = 100.0
-LEFT_COLOUR = "tab:blue"
-RIGHT_COLOUR = "tab:red"
+LEFT_COLOUR = FOOT_COLOURS["left"]
+RIGHT_COLOUR = FOOT_COLOURS["right"]
 FIGURE_ABBREVIATIONS = {
     "closed_change_forward": "CC fwd",
     "closed_change_backward": "CC back",
