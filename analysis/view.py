@@ -26,6 +26,7 @@ malformed run folder raises ViewError with a one-line message.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import time
 import zipfile
@@ -45,6 +46,15 @@ FOOT_SIZE = (0.26, 0.10, 0.03)  # length, width, height
 BASE_SIZE = (0.50, 0.50, 0.12)  # robot base box, behind the controlled frame
 BASE_OFFSET_X = 0.25  # base centre along +x of the robot frame
 STATIONARY_SPEED_MPS = 0.02  # a foot slower than this is on the floor
+# The dancer's figure (drawn, not simulated): hips either side of the pelvis, legs as rods
+# from each hip to its foot, a torso and a head above the waist section.
+HIP_HALF_WIDTH_M = 0.09
+LEG_RADIUS_M = 0.045
+ANKLE_HEIGHT_M = 0.07
+TORSO_SIZE = (0.20, 0.34, 0.50)  # depth, breadth, height above the waist section
+HEAD_RADIUS_M = 0.10
+# The robot's upper body on its base (a column with the hands' bar at hold height).
+ROBOT_COLUMN = (0.16, 0.16, 0.85)
 FOOTPRINT_MERGE_M = 0.01  # a landing this close to the previous footprint is the same one
 
 COLORS = {
@@ -54,8 +64,8 @@ COLORS = {
     "stance": (0.95, 0.80, 0.05, 1.0),
     "releasing": (0.96, 0.92, 0.62, 1.0),
     "swing": (0.55, 0.62, 0.72, 1.0),
-    "print_left": (0.10, 0.30, 0.90, 1.0),
-    "print_right": (0.85, 0.10, 0.10, 1.0),
+    "print_left": (0.12, 0.47, 0.71, 1.0),
+    "print_right": (0.84, 0.15, 0.16, 1.0),
     "waist_path": (0.45, 0.45, 0.45, 1.0),
     "robot": (0.10, 0.65, 0.25, 0.35),
     "robot_edge": (0.05, 0.45, 0.15, 1.0),
@@ -63,6 +73,9 @@ COLORS = {
     "tracked": (0.85, 0.10, 0.75, 1.0),
     "tracked_path": (0.85, 0.10, 0.75, 1.0),
     "horizon": (0.00, 0.75, 0.90, 1.0),
+    "leg_left": (0.12, 0.47, 0.71, 0.9),  # one colour per foot, as in the figures (analysis/figures.py)
+    "leg_right": (0.84, 0.15, 0.16, 0.9),
+    "torso": (0.90, 0.35, 0.10, 0.45),
     "follower": (0.55, 0.20, 0.75, 0.55),  # the recorded human follower (--follower)
     "follower_feet": (0.55, 0.20, 0.75, 1.0),
     "follower_path": (0.55, 0.20, 0.75, 1.0),
@@ -132,7 +145,7 @@ DEFAULT_WAIST_HEIGHT_M = 0.95
 
 
 def read_display_settings(scenario_path) -> dict:
-    """What the scene takes from a run's scenario.yaml: {"waist_height_m"}.
+    """What the scene takes from a run's scenario.yaml: {"waist_height_m", "control_start_s"}.
 
     Read as plain YAML, not through diagrams.scenario.load_scenario: a run folder written
     before a change of the scenario schema still views. Missing file or keys: defaults.
@@ -142,7 +155,7 @@ def read_display_settings(scenario_path) -> dict:
     """
     import yaml
 
-    settings = {"waist_height_m": DEFAULT_WAIST_HEIGHT_M}
+    settings = {"waist_height_m": DEFAULT_WAIST_HEIGHT_M, "control_start_s": 0.0}
     scenario_path = Path(scenario_path)
     if not scenario_path.is_file():
         return settings
@@ -159,6 +172,10 @@ def read_display_settings(scenario_path) -> dict:
     z_c = body.get("z_c") if isinstance(body, dict) else None
     if isinstance(z_c, (int, float)) and 0.3 <= z_c <= 2.5:
         settings["waist_height_m"] = float(z_c)
+    sim = tree.get("sim")
+    start = sim.get("control_start_s") if isinstance(sim, dict) else None
+    if isinstance(start, (int, float)) and math.isfinite(start) and start >= 0:
+        settings["control_start_s"] = float(start)
     return settings
 
 
@@ -239,8 +256,9 @@ CAMERA_FOV_DEG = 40.0  # vertical field of view; narrower than Meshcat's 75 deg:
 def frame_camera(log: Dict[str, np.ndarray], aspect: float = 4.0 / 3.0) -> tuple:
     """A camera (position, target) in W looking down at the floor area the run covers.
 
-    The camera stands above the centre of the area, tilted back a little (up on screen is
-    +y of W), high enough that the area fits a window of `aspect` at CAMERA_FOV_DEG.
+    The camera stands south of the centre of the area at about 55 degrees of elevation (up on
+    screen is +y of W; the dancer's legs and the robot's column read as upright), far enough
+    that the area fits a window of `aspect` at CAMERA_FOV_DEG.
     """
     xy = np.vstack([log["leader_waist_pose"][:, :2], log["leader_left_foot"][:, :2],
                     log["leader_right_foot"][:, :2], log["robot_pose"][:, :2]])
@@ -250,7 +268,7 @@ def frame_camera(log: Dict[str, np.ndarray], aspect: float = 4.0 / 3.0) -> tuple
     tan_half = np.tan(np.radians(CAMERA_FOV_DEG) / 2)
     h = 1.1 * max(half_x / (tan_half * aspect), half_y / tan_half)
     target = np.array([centre[0], centre[1], 0.0])
-    position = np.array([centre[0], centre[1] - 0.2 * h, h])
+    position = np.array([centre[0], centre[1] - 0.62 * h, 0.88 * h])
     return position, target
 
 
@@ -275,6 +293,25 @@ def follower_distance(log: Dict[str, np.ndarray], trajectory) -> dict:
     d = np.hypot(*(log["robot_pose"][:, :2] - track["pelvis"][:, :2]).T)
     return {"mean_m": float(np.mean(d)), "median_m": float(np.median(d)), "p90_m": float(np.percentile(d, 90)),
             "max_m": float(np.max(d))}
+
+
+def leg_rod(waist_pose, foot_xy, sign: float, waist_z: float):
+    """A leg as a rod from the hip (HIP_HALF_WIDTH_M to the dancer's left for sign +1, right
+    for -1, at waist height) to the ankle above the foot.
+
+    Returns:
+        (X_WL, length): the rod's frame (origin at its middle, z along hip -> ankle) and its
+        length [m]; a unit-length z cylinder scaled by the length in z is the leg.
+    """
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    x, y, th = (float(v) for v in waist_pose[:3])
+    hip = np.array([x - sign * HIP_HALF_WIDTH_M * math.sin(th), y + sign * HIP_HALF_WIDTH_M * math.cos(th), waist_z])
+    ankle = np.array([float(foot_xy[0]), float(foot_xy[1]), ANKLE_HEIGHT_M])
+    axis = hip - ankle
+    length = float(np.linalg.norm(axis))
+    z = axis / length
+    return RigidTransform(RotationMatrix.MakeFromOneVector(z, 2), (hip + ankle) / 2), length
 
 
 def build_scene(meshcat, log: Dict[str, np.ndarray], waist_height_m: float = DEFAULT_WAIST_HEIGHT_M,
@@ -351,6 +388,20 @@ def build_scene(meshcat, log: Dict[str, np.ndarray], waist_height_m: float = DEF
     meshcat.SetLine(f"{root}/paths/waist", np.vstack([waist[:, :2].T, np.full(len(t), 0.004)]),
                     2.0, _rgba("waist_path"))
 
+    # Leader: torso and head on the waist, legs from the hips to the feet.
+    meshcat.SetObject(f"{root}/leader/waist/torso", Box(*TORSO_SIZE), _rgba("torso"))
+    meshcat.SetTransform(f"{root}/leader/waist/torso", _pose(0, 0, 0, z=TORSO_SIZE[2] / 2 + 0.02))
+    meshcat.SetObject(f"{root}/leader/waist/head", Sphere(HEAD_RADIUS_M), _rgba("torso"))
+    meshcat.SetTransform(f"{root}/leader/waist/head", _pose(0, 0, 0, z=TORSO_SIZE[2] + HEAD_RADIUS_M + 0.06))
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        path = f"{root}/leader/{side}_leg"
+        meshcat.SetObject(f"{path}/rod", Cylinder(LEG_RADIUS_M, 1.0), _rgba(f"leg_{side}"))
+        rods = [leg_rod(waist[k], feet[side][k], sign, waist_z) for k in samples]
+        keyframes(path, [X for X, _ in rods])
+        meshcat.SetProperty(f"{path}/rod", "scale", [1.0, 1.0, rods[0][1]])
+        for f, (_, length) in zip(frames, rods):
+            anim.SetProperty(int(f), f"{path}/rod", "scale", [1.0, 1.0, float(length)])
+
     # Leader: feet, coloured by support state, and their footprints.
     ds = phase[:, 0] > 0.5
     support_right = phase[:, 1] > 0.5
@@ -379,6 +430,10 @@ def build_scene(meshcat, log: Dict[str, np.ndarray], waist_height_m: float = DEF
     meshcat.SetTransform(f"{root}/robot/origin", _pose(0, 0, 0, z=0.01))
     meshcat.SetObject(f"{root}/robot/heading", Box(0.25, 0.025, 0.025), _rgba("robot_edge"))
     meshcat.SetTransform(f"{root}/robot/heading", _pose(0.125, 0, 0, z=BASE_SIZE[2] + 0.02))
+    meshcat.SetObject(f"{root}/robot/column", Box(*ROBOT_COLUMN), _rgba("robot"))
+    meshcat.SetTransform(f"{root}/robot/column", _pose(BASE_OFFSET_X, 0, 0, z=BASE_SIZE[2] + ROBOT_COLUMN[2] / 2))
+    meshcat.SetObject(f"{root}/robot/hands", Box(0.06, 0.40, 0.04), _rgba("robot_edge"))
+    meshcat.SetTransform(f"{root}/robot/hands", _pose(0.02, 0, 0, z=BASE_SIZE[2] + ROBOT_COLUMN[2] - 0.05))
     keyframes(f"{root}/robot", [_pose(*robot[k]) for k in samples])
     meshcat.SetLine(f"{root}/paths/robot", np.vstack([robot[:, :2].T, np.full(len(t), 0.005)]),
                     2.0, _rgba("robot_path"))
@@ -435,11 +490,73 @@ def _check_html_path(html_path: Path):
         raise ViewError(f"{html_path}: is a folder")
 
 
-def write_html(meshcat, html_path) -> int:
-    """Writes meshcat.StaticHtml() to html_path (atomically); returns its size in bytes."""
+LEGEND = (  # (colour name in COLORS, what it is), in the page's legend
+    ("waist", "leader: waist section (scan height), torso and head"),
+    ("leg_left", "leader's left leg and footprints"),
+    ("leg_right", "leader's right leg and footprints"),
+    ("stance", "foot carrying the weight"),
+    ("releasing", "foot giving up the weight (double support)"),
+    ("swing", "swinging foot"),
+    ("tracked", "target p_h: d in front of the leader (sphere, heading bar, path)"),
+    ("horizon", "predicted targets over the MPC's horizon"),
+    ("robot_edge", "robot: controlled frame p_r (disc, heading bar), base, hands, path"),
+    ("follower", "recorded human follower (--follower)"),
+)
+
+
+def page_overlay(t0_s: float, control_start_s: float, with_follower: bool) -> str:
+    """HTML (a legend, a clock, the controls opened) added to the static page: the clock
+    reads Meshcat's animation time, shown on the run's clock and since the control start."""
+    rows = []
+    for name, text in LEGEND:
+        if name == "follower" and not with_follower:
+            continue
+        r, g, b, _ = COLORS[name]
+        colour = f"rgb({int(255 * r)},{int(255 * g)},{int(255 * b)})"
+        rows.append(f'<div><span style="display:inline-block;width:12px;height:12px;background:{colour};'
+                    f'margin-right:6px;vertical-align:middle"></span>{text}</div>')
+    return f"""
+<div id="pbdr-legend" style="position:fixed;left:10px;bottom:10px;background:rgba(255,255,255,0.88);
+ font:12px sans-serif;padding:8px 10px;border-radius:4px;z-index:10">
+ <div style="font-weight:bold;margin-bottom:4px">pbdr replay (world frame, z up; grid 0.5 m)</div>
+ {''.join(rows)}
+ <div style="margin-top:4px;color:#555">Play, pause and scrub: Animations (top right)</div>
+</div>
+<div id="pbdr-clock" style="position:fixed;left:10px;top:10px;background:rgba(255,255,255,0.88);
+ font:bold 16px monospace;padding:6px 10px;border-radius:4px;z-index:10">t = 0.00 s</div>
+<script>
+(function() {{
+  var t0 = {t0_s!r}, start = {control_start_s!r};
+  function tick() {{
+    if (typeof viewer !== "undefined" && viewer.animator) {{
+      if (!tick.opened && viewer.gui) {{
+        viewer.gui.open();
+        if (viewer.animator.folder) viewer.animator.folder.open();
+        tick.opened = true;
+      }}
+      var t = t0 + viewer.animator.time;
+      document.getElementById("pbdr-clock").textContent =
+        "t = " + t.toFixed(2) + " s   (" + (t - start >= 0 ? "+" : "") + (t - start).toFixed(2) +
+        " s since control start)";
+    }}
+    window.requestAnimationFrame(tick);
+  }}
+  window.requestAnimationFrame(tick);
+}})();
+</script>
+"""
+
+
+def write_html(meshcat, html_path, overlay: str = "") -> int:
+    """Writes meshcat.StaticHtml() to html_path (atomically), with `overlay` (HTML) added to
+    its body; returns its size in bytes."""
     html_path = Path(html_path)
     _check_html_path(html_path)
-    data = meshcat.StaticHtml().encode("utf-8")
+    page = meshcat.StaticHtml()
+    if overlay:
+        at = page.rfind("</body>")
+        page = page[:at] + overlay + page[at:] if at >= 0 else page + overlay
+    data = page.encode("utf-8")
     tmp = html_path.with_name(f".{html_path.name}.tmp{os.getpid()}")
     try:
         tmp.write_bytes(data)
@@ -493,7 +610,8 @@ def view_run(run_dir, html_path=None, port: Optional[int] = None, *, wait: bool 
     stats = build_scene(meshcat, log, settings["waist_height_m"], fps=fps, follower=follower)
     url = meshcat.web_url()
     if html_path is not None:
-        size = write_html(meshcat, html_path)
+        overlay = page_overlay(float(log["t"][0]), settings["control_start_s"], follower is not None)
+        size = write_html(meshcat, html_path, overlay)
         return ViewResult(meshcat, url, Path(html_path), size, stats["n_frames"], stats["n_footprints"])
     if not quiet:
         print(f"pbdr view: {Path(run_dir)} at {url} (open it in a browser; Ctrl-C to stop)", flush=True)

@@ -207,9 +207,30 @@ def test_scenario_yaml_is_read_leniently(tmp_path):
     _write_log(tmp_path)
     (tmp_path / "scenario.yaml").write_text("name: old\nsim: {retired_key: 1}\nleader: {body: {z_c: 1.1}}\n")
     _, settings = load_run(tmp_path)
-    assert settings == {"waist_height_m": 1.1}
+    assert settings == {"waist_height_m": 1.1, "control_start_s": 0.0}
+    (tmp_path / "scenario.yaml").write_text("sim: {control_start_s: 1.5}\n")
+    assert load_run(tmp_path)[1]["control_start_s"] == 1.5
     (tmp_path / "scenario.yaml").unlink()
     assert load_run(tmp_path)[1]["waist_height_m"] == 0.95
+
+
+def test_a_leg_reaches_from_the_hip_to_the_ankle_above_its_foot():
+    from analysis.view import ANKLE_HEIGHT_M, HIP_HALF_WIDTH_M, leg_rod
+
+    waist, foot = np.array([1.0, 2.0, np.pi / 2]), np.array([0.8, 2.3])
+    X, length = leg_rod(waist, foot, +1.0, 0.95)  # left: +y of a leader facing +y is -x of W
+    hip = np.array([1.0 - HIP_HALF_WIDTH_M, 2.0, 0.95])
+    ankle = np.array([0.8, 2.3, ANKLE_HEIGHT_M])
+    z = X.rotation().matrix()[:, 2]
+    assert np.allclose(X.translation() + 0.5 * length * z, hip)
+    assert np.allclose(X.translation() - 0.5 * length * z, ankle)
+
+
+def test_the_page_has_a_legend_a_clock_and_open_controls(page):
+    html, _ = page
+    text = html.read_text()
+    assert 'id="pbdr-legend"' in text and 'id="pbdr-clock"' in text and "viewer.gui.open()" in text
+    assert "since control start" in text and "left leg" in text
 
 
 def test_missing_folder_and_bad_html_path_raise_view_error(tmp_path):
