@@ -343,6 +343,7 @@ def step_table(Ns=DEFAULT_NS, kinds=KINDS, steps=800, with_cvxpy=True, out=print
             qp = ref_mpc.qp
             methods = [
                 ("FollowerMpc update, osqp_persistent", method_leaf_update(config, "osqp_persistent")),
+                ("FollowerMpc update, daqp", method_leaf_update(config, "daqp")),
                 ("FollowerMpc update, osqp (Drake)", method_leaf_update(config, "osqp")),
                 ("(a) rebuild program + OsqpSolver", method_rebuild(config)),
             ]

@@ -198,7 +198,7 @@ class ScenarioConfig:
 _KINDS = {
     "sensor.kind": ("mocap", "lrf_scan"),
     "controller.kind": ("velocity", "acceleration", "reactive", "velocity_held", "acceleration_held"),
-    "controller.solver": ("osqp", "osqp_persistent", "clarabel"),
+    "controller.solver": ("osqp", "osqp_persistent", "clarabel", "daqp"),
     "estimator.predictor": ("paper", "phase_aware"),
     "controller.velocity_state": ("command", "measured"),
     "estimator.velocity_method": ("filtered", "polyfit", "kalman"),

@@ -12,6 +12,9 @@ returns a `QpResult`. Implementations:
   - `PersistentOsqpBackend`: one OSQP workspace (the `osqp` package) set up once from the
     program's P and A; each solve updates q, l, u and warm-starts from the previous solution
     shifted one period, with a tolerance ladder (`OSQP_EPS_LADDER`);
+  - `DaqpBackend`: DAQP (a dual active-set solver: exact on its active set) on one
+    persistent workspace set up once from the program's P and A; each solve updates the
+    linear term and the bounds, and starts from the previous period's active set;
   - `UnconstrainedCheck` (wrapper): the unconstrained minimizer -P^-1 h when it satisfies
     every row (exact, no solver call), else the inner backend;
   - `RetryBackend` (wrapper): a second backend when the first fails;
@@ -406,6 +409,80 @@ class PersistentOsqpBackend(QpBackend):
         return x, ok, iterations
 
 
+# DAQP's settings in the controller: primal feasibility 1e-9 (its default 1e-6 would let a
+# row's bound be missed by a micrometre per second; the active set is then exact to rounding).
+DAQP_SETTINGS = dict(primal_tol=1e-9)
+DAQP_OPTIMAL = 1  # exitflag of an optimal solution (daqp's documentation, "exitflags")
+# An answer is accepted only if every row holds to this: DAQP does not check that each row's
+# lower bound is below its upper one (an empty row is "optimal" there), so the backend does.
+DAQP_ROW_TOLERANCE = 1e-7
+
+
+class DaqpBackend(QpBackend):
+    """DAQP on one workspace (`daqp.Model`) set up once from a program's P and A.
+
+    Each solve updates f, the lower and upper bounds in place and solves; the workspace keeps
+    its working set from the previous period, so a period whose active set is the last one's
+    (or close to it) takes a few iterations. A failed solve (any exitflag but optimal, or an
+    answer off a row by more than `DAQP_ROW_TOLERANCE`) reports failure, and the next solve
+    starts from an empty working set.
+    """
+
+    name = "daqp"
+
+    def __init__(self, model, P, A, settings):
+        self._model = model
+        self._P, self._A = P, A
+        self._settings = settings
+        self._cold = True
+
+    @staticmethod
+    def from_program(program, settings=None) -> "DaqpBackend":
+        """The workspace for a program (None if the `daqp` package is missing)."""
+        try:
+            import daqp
+        except ImportError:  # pragma: no cover
+            return None
+        cost_binding, constraint_binding = program_parts(program)
+        cost, constraint = cost_binding.evaluator(), constraint_binding.evaluator()
+        P = np.ascontiguousarray(cost.Q(), dtype=float)
+        A = np.ascontiguousarray(constraint.GetDenseA(), dtype=float)
+        model = daqp.Model()
+        backend = DaqpBackend(model, P, A, dict(DAQP_SETTINGS, **(settings or {})))
+        backend._setup(np.asarray(cost.b(), float), np.asarray(constraint.lower_bound(), float),
+                       np.asarray(constraint.upper_bound(), float))
+        return backend
+
+    def _setup(self, h, lo, up):
+        self._model.setup(self._P, np.array(h, float), self._A, np.array(up, float), np.array(lo, float),
+                          np.zeros(len(lo), dtype=np.intc))
+        settings = self._model.settings
+        settings.update(self._settings)
+        self._model.settings = settings
+        self._cold = False
+
+    def reset(self):
+        self._cold = True
+
+    def solve(self, h, lo, up) -> QpResult:
+        started = time.perf_counter()
+        h, lo, up = (np.array(v, dtype=float) for v in (h, lo, up))
+        if self._cold:
+            self._setup(h, lo, up)
+        else:
+            self._model.update(f=h, bupper=up, blower=lo)
+        x, _, exitflag, info = self._model.solve()
+        x = np.asarray(x, float)
+        ok = exitflag == DAQP_OPTIMAL
+        if ok:
+            rows = self._A @ x
+            ok = bool(np.all(rows >= lo - DAQP_ROW_TOLERANCE) and np.all(rows <= up + DAQP_ROW_TOLERANCE))
+        if not ok:
+            self.reset()
+        return QpResult(x, ok, int(info.get("iterations", 0)),
+                        (time.perf_counter() - started) * 1e3)
+
+
 # ---------------------------------------------------------------------------------------
 # Wrappers.
 
@@ -501,7 +578,7 @@ class FailingBackend(QpBackend):
 
 # ---------------------------------------------------------------------------------------
 
-SOLVER_NAMES = ("osqp_persistent", "osqp", "clarabel")
+SOLVER_NAMES = ("osqp_persistent", "osqp", "clarabel", "daqp")
 
 
 def backend_for(name: str, program, N: int, settings=None, eps_ladder=OSQP_EPS_LADDER,
@@ -512,6 +589,8 @@ def backend_for(name: str, program, N: int, settings=None, eps_ladder=OSQP_EPS_L
         missing), Clarabel where it fails;
       - "osqp": `DrakeBackend.osqp`, Clarabel where it fails;
       - "clarabel": `DrakeBackend.clarabel`;
+      - "daqp": `DaqpBackend` (ValueError if the `daqp` package is missing), Clarabel where
+        it fails;
     each behind `UnconstrainedCheck` (unless told otherwise). `settings` (OSQP's, default
     `OSQP_SETTINGS`), `eps_ladder` and `warm_start` are the persistent workspace's.
     """
@@ -519,6 +598,11 @@ def backend_for(name: str, program, N: int, settings=None, eps_ladder=OSQP_EPS_L
         raise ValueError(f"unknown solver {name!r} (one of {', '.join(SOLVER_NAMES)})")
     if name == "clarabel":
         backend = DrakeBackend.clarabel(program)
+    elif name == "daqp":
+        primary = DaqpBackend.from_program(program)
+        if primary is None:
+            raise ValueError("controller.solver daqp needs the daqp package (pip install daqp)")
+        backend = RetryBackend(primary, DrakeBackend.clarabel(program))
     else:
         primary = None
         if name == "osqp_persistent":

@@ -122,9 +122,10 @@ def test_every_backend_agrees_with_clarabel_on_recorded_steps(recorded):
         assert np.max(values) <= every and np.percentile(values, 99) <= most, (name, np.max(values))
 
 
+@pytest.mark.parametrize("solver", ["osqp_persistent", "daqp"])
 @pytest.mark.parametrize("name", ["sim-velocity", "sim-acceleration"])
-def test_persistent_closed_loop_breaks_no_bound(name):
-    config = _load(name, "controller.solver=osqp_persistent", "sim.duration_s=3.0")
+def test_persistent_closed_loop_breaks_no_bound(name, solver):
+    config = _load(name, f"controller.solver={solver}", "sim.duration_s=3.0")
     log, metrics, _ = simulate(scenario=config)
     assert metrics["mpc_failures"] == 0
     assert metrics["bound_violations"] == 0
@@ -262,3 +263,44 @@ def test_unconstrained_steps_are_exact_and_print_nothing(solver, capfd):
         mpc.step(target, pose, u1, u1, u2)
     out, _ = capfd.readouterr()
     assert "Polishing" not in out and out == ""
+
+
+def test_daqp_equals_a_tight_clarabel_on_every_recorded_step(recorded):
+    """DAQP (active set: exact on its active set) against Clarabel at 1e-12: the first command
+    per axis within 1e-7 of the level's bound on every step (measured <= 1e-8 on seed 0),
+    and the whole horizon on every row to 1e-8."""
+    from systems.qp_backends import DaqpBackend, DrakeBackend, ProgramVectors
+
+    kind, config, inputs = recorded
+    p = params.controller_params(config)
+    loader = FollowerMpc(p)
+    reference = DrakeBackend.clarabel(loader.program, tolerance=1e-12)
+    daqp = DaqpBackend.from_program(FollowerMpc(p).program)
+    A = ProgramVectors(loader.program).A
+    bound = p.bounds.v_max if kind == "velocity" else p.bounds.a_max
+    iterations = []
+    for step in inputs:
+        h, lo, up = loader.qp_vectors(*step)
+        ref, got = reference.solve(h, lo, up), daqp.solve(h, lo, up)
+        assert ref.solved and got.solved
+        assert np.max(np.abs(got.x[:3] - ref.x[:3]) / bound) <= 1e-7
+        iterations.append(got.iterations)
+        rows = A @ got.x
+        assert np.all(rows >= lo - 1e-8) and np.all(rows <= up + 1e-8)
+    assert np.median(iterations) > 0, "the steps should exercise the active set"
+
+
+def test_daqp_reports_an_infeasible_qp_as_failed_and_recovers_from_cold():
+    from systems.qp_backends import DaqpBackend
+
+    config = scenario_for("velocity", 10, "daqp", 3.0)
+    p = params.controller_params(config)
+    mpc = FollowerMpc(p)
+    assert mpc.solver_name == "daqp"
+    backend = DaqpBackend.from_program(FollowerMpc(p).program)
+    inputs = record_inputs(config)
+    h, lo, up = mpc.qp_vectors(*inputs[50])
+    bad_lo, bad_up = lo.copy(), up.copy()
+    bad_lo[0], bad_up[0] = 1.0, -1.0  # an empty row: infeasible
+    assert not backend.solve(h, bad_lo, bad_up).solved
+    assert backend.solve(h, lo, up).solved
