@@ -430,11 +430,11 @@ class DaqpBackend(QpBackend):
 
     name = "daqp"
 
-    def __init__(self, model, P, A, settings):
+    def __init__(self, model, P, A, settings, h, lo, up):
         self._model = model
         self._P, self._A = P, A
         self._settings = settings
-        self._cold = True
+        self._setup(h, lo, up)
 
     @staticmethod
     def from_program(program, settings=None) -> "DaqpBackend":
@@ -447,11 +447,9 @@ class DaqpBackend(QpBackend):
         cost, constraint = cost_binding.evaluator(), constraint_binding.evaluator()
         P = np.ascontiguousarray(cost.Q(), dtype=float)
         A = np.ascontiguousarray(constraint.GetDenseA(), dtype=float)
-        model = daqp.Model()
-        backend = DaqpBackend(model, P, A, dict(DAQP_SETTINGS, **(settings or {})))
-        backend._setup(np.asarray(cost.b(), float), np.asarray(constraint.lower_bound(), float),
-                       np.asarray(constraint.upper_bound(), float))
-        return backend
+        return DaqpBackend(daqp.Model(), P, A, dict(DAQP_SETTINGS, **(settings or {})),
+                           np.asarray(cost.b(), float), np.asarray(constraint.lower_bound(), float),
+                           np.asarray(constraint.upper_bound(), float))
 
     def _setup(self, h, lo, up):
         self._model.setup(self._P, np.array(h, float), self._A, np.array(up, float), np.array(lo, float),
