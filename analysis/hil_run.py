@@ -74,6 +74,26 @@ def latency_metrics(arrivals, wall_start: float, control_start_s: float, period_
     }
 
 
+def publish_lag_metrics(sent, wall_start: float, control_start_s: float) -> dict:
+    """How late the world put its samples on the wire: per PBDR_MEASUREMENT message, its
+    kernel stamp (the world's own socket sees it go out) less the wall time it was due
+    (wall_start + its `timestamp`); the part of the command latency that is the world's.
+
+    Args:
+        sent: (arrival_wall_s, payload) per message (`ArrivalTap.arrivals`).
+        wall_start: wall time of the world's simulated time 0.
+        control_start_s: messages before it are not scored.
+    """
+    lag = []
+    for wall, payload in sent:
+        due = 1e-6 * SignalMessage.decode(payload).timestamp
+        if due >= control_start_s:
+            lag.append(1000.0 * (wall - wall_start - due))
+    lag = np.array(lag)
+    return {"measurement_publish_lag_ms_p50": float(np.percentile(lag, 50)) if lag.size else None,
+            "measurement_publish_lag_ms_p99": float(np.percentile(lag, 99)) if lag.size else None}
+
+
 def _join(world: dict, follower: dict, period_s: float) -> dict:
     """The world's log with the follower's signals on the world's samples (both log at the
     control period from the same start). `command` is what the follower sent (what its
@@ -127,6 +147,8 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     world = build_world(scenario, lcm_interface(scenario.hil.lcm_url))
     record, pickups = command_arrivals(world)
     tap = ArrivalTap(scenario.hil.lcm_url, "PBDR_COMMAND")
+    # the world's own messages loop back to it: their kernel stamps are when they went out
+    sent = ArrivalTap(scenario.hil.lcm_url, "PBDR_MEASUREMENT")
     killed = [False]
     drained = [0.0]
 
@@ -135,6 +157,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         if context.get_time() - drained[0] >= TAP_DRAIN_PERIOD_S:
             drained[0] = context.get_time()
             tap.drain()
+            sent.drain()
         if kill_follower_at_s is not None and not killed[0] and context.get_time() >= kill_follower_at_s:
             child.send_signal(signal.SIGKILL)
             killed[0] = True
@@ -157,8 +180,10 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     if child.returncode != 0 and not killed[0]:
         raise RuntimeError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
     tap.drain()
+    sent.drain()
     tapped = tap.available
     tap.close()
+    sent.close()
     wall_start = float(log["wall_start"][0])
     end_s = float(log["t"][-1]) if len(log["t"]) else 0.0
     applied = latency_metrics(pickups, wall_start, scenario.sim.control_start_s, scenario.controller.dt, end_s,
@@ -174,6 +199,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         timing = latency_metrics(pickups, wall_start, scenario.sim.control_start_s, scenario.controller.dt, end_s)
         timing["command_latency_source"] = "the world's simulator step that took it in"
     timing.update({k: v for k, v in applied.items() if k.startswith("command_applied_latency")})
+    timing.update(publish_lag_metrics(sent.arrivals, wall_start, scenario.sim.control_start_s))
     metrics = dict(timing)
     if follower_log.is_file():
         with np.load(follower_log) as data:

@@ -40,19 +40,21 @@ def _ms(value, digits=2) -> str:
 def hil_rows(scenario: str, duration_s: float, runs: int, overrides=()) -> str:
     """The runs' Markdown table (header included)."""
     config = load_scenario(scenario, [f"sim.duration_s={duration_s}", *overrides])
-    lines = ["| run | latency to arrival p50 / p99 / max [ms] | to applied p50 / p99 [ms] | missed periods "
-             "(of scored) | mean pos. error [mm] | bound violations | MPC solve p50 [ms] |",
-             "| --- | --- | --- | ---: | ---: | ---: | ---: |"]
+    lines = ["| run | latency to arrival p50 / p99 / max [ms] | to applied p50 / p99 [ms] | of which the world's "
+             "publication p50 / p99 [ms] | missed periods (of scored) | mean pos. error [mm] | bound violations | "
+             "MPC solve p50 [ms] |",
+             "| --- | --- | --- | --- | ---: | ---: | ---: | ---: |"]
     for k in range(runs):
         with tempfile.TemporaryDirectory() as out:
             m = run_hil(scenario=config, out_dir=out, figures=False)
         lines.append(
             f"| {k + 1} | {_ms(m['command_latency_ms_p50'])} / {_ms(m['command_latency_ms_p99'])} / "
             f"{_ms(m['command_latency_ms_max'])} | {_ms(m['command_applied_latency_ms_p50'])} / "
-            f"{_ms(m['command_applied_latency_ms_p99'])} | {m['missed_periods']} (of {m['scored_periods']}) | "
+            f"{_ms(m['command_applied_latency_ms_p99'])} | {_ms(m['measurement_publish_lag_ms_p50'])} / "
+            f"{_ms(m['measurement_publish_lag_ms_p99'])} | {m['missed_periods']} (of {m['scored_periods']}) | "
             f"{1000 * m['pos_err_mean_m']:.2f} | {m['bound_violations']} | {_ms(m['mpc_solve_ms_p50'])} |")
     _, m, _ = simulate(scenario=config)
-    lines.append(f"| `pbdr simulate`, same scenario | – | – | – | {1000 * m['pos_err_mean_m']:.2f} | "
+    lines.append(f"| `pbdr simulate`, same scenario | – | – | – | – | {1000 * m['pos_err_mean_m']:.2f} | "
                  f"{m['bound_violations']} | {_ms(m['mpc_solve_ms_p50'])} |")
     return "\n".join(lines)
 
