@@ -10,11 +10,14 @@ settings to compare, each a list of `key.path=value` overrides:
       - {name: nominal, set: []}
       - {name: noisy sensor, set: ["sensor.noise.waist_position_std_m=0.004"]}
 
-    pbdr sweep --sweep FILE --out DIR [--workers K] [--scheduler ADDRESS]
+    pbdr sweep --sweep FILE --out DIR [--workers K] [--local-cluster | --scheduler ADDRESS]
 
-Runs go to local processes by default, or to a Dask distributed cluster with `--scheduler`:
-both through a `concurrent.futures.Executor` (Dask's `Client.get_executor()`), so the code
-path is the same. Drake's Python `MonteCarloSimulation` is serial, hence this runner.
+Runs go to local processes by default, to a Dask `LocalCluster` of K worker processes
+(`--local-cluster`), or to a running Dask distributed scheduler (`--scheduler tcp://...`):
+all through a `concurrent.futures.Executor` (Dask's `Client.get_executor()`), so the code
+path and the sweep file are the same. A run that raises is an unhandled failure: its row
+records the error, the sweep goes on and counts them. `throughput.json` holds the wall time,
+runs per minute and the per-run p99.9 of the MPC update time (largest and median). Drake's Python `MonteCarloSimulation` is serial, hence this runner.
 Writes `runs.csv` (one row a run), `summary.csv` (per setting: mean and 95% interval of
 the mean), `summary.png` (error distributions per setting with those intervals) and
 `sweep.yaml` (the resolved sweep).
@@ -47,6 +50,8 @@ METRIC_COLUMNS = (
     "bound_violations",
     "mpc_failures",
     "mpc_solve_ms_p50",
+    "mpc_solve_ms_p99",
+    "mpc_solve_ms_p999",
     "realtime_factor",
 )
 
@@ -120,10 +125,16 @@ def run_one(scenario: str, setting: str, seed: int, overrides: List[str]) -> dic
     """One closed-loop run; returns a row of runs.csv. Runs in a worker process."""
     from analysis.runs import simulate
 
-    config = load_scenario(scenario, overrides)
-    _, metrics, _ = simulate(scenario=config)
     row = {"setting": setting, "seed": seed}
+    try:
+        config = load_scenario(scenario, overrides)
+        _, metrics, _ = simulate(scenario=config)
+    except Exception as e:  # noqa: BLE001 - an unhandled failure of the run, counted, not fatal
+        row.update({key: None for key in METRIC_COLUMNS})
+        row["error"] = f"{type(e).__name__}: {' '.join(str(e).split())}"[:300]
+        return row
     row.update({key: metrics.get(key) for key in METRIC_COLUMNS})
+    row["error"] = ""
     return row
 
 
@@ -153,6 +164,9 @@ def summarize(rows, settings) -> list:
             entry[f"{key}_mean"], entry[f"{key}_ci_low"], entry[f"{key}_ci_high"] = mean, low, high
         entry["bound_violations"] = int(sum(r["bound_violations"] or 0 for r in mine))
         entry["mpc_failures"] = int(sum(r["mpc_failures"] or 0 for r in mine))
+        entry["unhandled_failures"] = int(sum(1 for r in mine if r.get("error")))
+        p999 = [r["mpc_solve_ms_p999"] for r in mine if r.get("mpc_solve_ms_p999") is not None]
+        entry["mpc_solve_ms_p999_max"] = float(max(p999)) if p999 else math.nan
         summary.append(entry)
     return summary
 
@@ -199,7 +213,7 @@ def plot_summary(rows, summary, path) -> None:
 
 
 def run_sweep(sweep: SweepConfig, out_dir, workers: int = None, scheduler: str = None,
-              progress: bool = True, client=None) -> list:
+              progress: bool = True, client=None, local_cluster: bool = False) -> list:
     """Runs every task of the sweep and writes runs.csv, summary.csv, summary.png, sweep.yaml.
 
     Args:
@@ -209,6 +223,7 @@ def run_sweep(sweep: SweepConfig, out_dir, workers: int = None, scheduler: str =
         scheduler: a Dask distributed scheduler address; runs go there instead.
         progress: draw a progress bar (on a terminal).
         client: an existing dask.distributed Client to use (tests pass a LocalCluster's).
+        local_cluster: start a Dask LocalCluster of `workers` processes (one thread each).
 
     Returns:
         The summary rows.
@@ -217,16 +232,25 @@ def run_sweep(sweep: SweepConfig, out_dir, workers: int = None, scheduler: str =
 
     out_dir = Path(out_dir)
     tasks = sweep_tasks(sweep)
-    owned_client = None
+    owned_client = cluster = None
     if client is None and scheduler:
         from distributed import Client
 
         client = owned_client = Client(scheduler)
+    elif client is None and local_cluster:
+        from distributed import Client, LocalCluster
+
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = owned_client = Client(cluster)
     if client is not None:
         executor = client.get_executor()
     else:
         executor = concurrent.futures.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
     rows = []
+    import time
+
+    started = time.perf_counter()
     try:
         futures = [executor.submit(run_one, sweep.scenario, name, seed, overrides)
                    for name, seed, overrides in tasks]
@@ -241,6 +265,9 @@ def run_sweep(sweep: SweepConfig, out_dir, workers: int = None, scheduler: str =
             executor.shutdown(cancel_futures=True)
         if owned_client is not None:
             owned_client.close()
+        if cluster is not None:
+            cluster.close()
+    wall_s = time.perf_counter() - started
     order = {s.name: i for i, s in enumerate(sweep.settings)}
     rows.sort(key=lambda r: (order[r["setting"]], r["seed"]))
     summary = summarize(rows, [s.name for s in sweep.settings])
@@ -248,4 +275,19 @@ def run_sweep(sweep: SweepConfig, out_dir, workers: int = None, scheduler: str =
     _write_csv(out_dir / "summary.csv", summary)
     plot_summary(rows, summary, out_dir / "summary.png")
     (out_dir / "sweep.yaml").write_text(yaml_dump_typed(sweep))
+    p999 = [r["mpc_solve_ms_p999"] for r in rows if r.get("mpc_solve_ms_p999") is not None]
+    import json
+
+    (out_dir / "throughput.json").write_text(json.dumps({
+        "runs": len(rows), "wall_time_s": wall_s, "runs_per_minute": 60.0 * len(rows) / wall_s if wall_s > 0 else None,
+        "simulated_s_per_wall_s": len(rows) * sweep.duration_s / wall_s if wall_s > 0 else None,
+        "executor": "scheduler " + scheduler if scheduler else ("dask LocalCluster" if local_cluster or client
+                                                                 else "process pool"),
+        "workers": workers or os.cpu_count(),
+        "mpc_solve_ms_p999_max_over_runs": float(max(p999)) if p999 else None,
+        "mpc_solve_ms_p999_median_over_runs": float(np.median(p999)) if p999 else None,
+        "unhandled_failures": int(sum(1 for r in rows if r.get("error"))),
+        "bound_violations": int(sum(r["bound_violations"] or 0 for r in rows)),
+        "loadavg_at_end": list(os.getloadavg()),
+    }, indent=2))
     return summary

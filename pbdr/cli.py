@@ -162,6 +162,8 @@ def _parser():
 
     p = verbs.add_parser("sweep", help="Monte Carlo sweep over seeds and settings")
     p.add_argument("--sweep", required=True, type=Path, help="sweep YAML file (see diagrams/sweeps/)")
+    p.add_argument("--local-cluster", action="store_true",
+                   help="run on a Dask LocalCluster of --workers processes (default: a process pool)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
     p.add_argument("--scheduler", default=None, help="Dask distributed scheduler address (tcp://host:port)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -261,6 +263,7 @@ def _run(args) -> int:
         check_out_dir(out, args.force)
         with atomic_run_folder(out, args.force) as tmp:
             summary = run_sweep(sweep, tmp, workers=args.workers, scheduler=args.scheduler,
+                                local_cluster=args.local_cluster,
                                 progress=not args.quiet)
             (tmp / "sweep.yaml").write_bytes(Path(args.sweep).read_bytes())  # the sweep as run
             record_run(tmp, "sweep", None, sweep_file=str(args.sweep))
@@ -269,8 +272,14 @@ def _run(args) -> int:
             print(
                 f"  {s['setting']}: pos_err_mean {100 * s['pos_err_mean_m_mean']:.2f} cm "
                 f"[{100 * s['pos_err_mean_m_ci_low']:.2f}, {100 * s['pos_err_mean_m_ci_high']:.2f}], "
-                f"bound_violations {s['bound_violations']}"
+                f"bound_violations {s['bound_violations']}, unhandled failures {s['unhandled_failures']}, "
+                f"MPC update p99.9 (largest run) {s['mpc_solve_ms_p999_max']:.2f} ms"
             )
+        import json
+
+        throughput = json.loads((out / "throughput.json").read_text())
+        print(f"  {throughput['runs']} runs in {throughput['wall_time_s']:.0f} s on {throughput['executor']} "
+              f"({throughput['workers']} workers): {throughput['runs_per_minute']:.1f} runs/min")
         return 0
 
     if args.verb == "scenarios":

@@ -88,3 +88,31 @@ def test_bad_sweep_file_names_the_problem(tmp_path, text, needle):
     with pytest.raises(SweepError) as info:
         load_sweep(path)
     assert needle in str(info.value) and str(path) in str(info.value)
+
+
+def test_a_run_that_raises_is_counted_not_fatal(monkeypatch):
+    from analysis import sweep as sweep_module
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the follower blew up\nsecond line")
+
+    monkeypatch.setattr("analysis.runs.simulate", broken)
+    row = sweep_module.run_one("sim-velocity", "nominal", 3, ["sim.duration_s=1.0"])
+    assert row["error"] == "RuntimeError: the follower blew up second line"
+    assert row["seed"] == 3 and row["pos_err_mean_m"] is None
+    summary = sweep_module.summarize([row, dict(row, error="", bound_violations=0, mpc_failures=0,
+                                                pos_err_mean_m=0.01, pos_err_max_m=0.02, ang_err_mean_deg=0.1,
+                                                ang_err_max_deg=0.2, mpc_solve_ms_p999=0.7)], ["nominal"])
+    assert summary[0]["unhandled_failures"] == 1 and summary[0]["mpc_solve_ms_p999_max"] == 0.7
+
+
+def test_the_local_cluster_option_writes_throughput(sweep_file, tmp_path):
+    import json
+
+    from analysis.sweep import load_sweep, run_sweep
+
+    run_sweep(load_sweep(sweep_file), tmp_path, workers=2, progress=False, local_cluster=True)
+    throughput = json.loads((tmp_path / "throughput.json").read_text())
+    assert throughput["executor"] == "dask LocalCluster" and throughput["unhandled_failures"] == 0
+    assert throughput["runs"] == len(load_sweep(sweep_file).settings) * load_sweep(sweep_file).seeds.count
+    assert throughput["runs_per_minute"] > 0 and throughput["mpc_solve_ms_p999_max_over_runs"] > 0
