@@ -1,7 +1,9 @@
 """The estimation diagram: the follow diagram's leader, sensor and estimator, open loop.
 
-    leader ──► sensor ──► DancerEstimator ──► loggers
+    leader ──► sensor ──► [ScanPerception] ──► DancerEstimator ──► loggers
       └─ tracked_frame ─► sensor.robot_pose  (the scanners ride on an ideal follower at p_h)
+
+(the perception for sensor.kind lrf_scan, as in the follower diagram).
 
 The same blocks and the same parameters as `build_follow_diagram` (`diagrams.params`), so
 `pbdr predict` measures the estimator that runs in the loop, for every sensor kind and
@@ -24,7 +26,9 @@ from diagrams.logging import log_ports
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import add_estimator
 from systems.leader import LeaderMotion, add_leader
+from systems.measurement import PORTS as MEASUREMENT_PORTS
 from systems.mocap_sensor import add_sensor
+from systems.scan_perception import add_scan_perception
 
 # Estimator ports logged at every estimator period (log name = port name).
 ESTIMATOR_SIGNALS = ("predicted_states", "baseline_states", "estimated_state", "estimated_phase",
@@ -40,6 +44,7 @@ class EstimationHandles:
     estimator: LeafSystem
     logger: VectorLogSink
     rows: Dict[str, slice]
+    perception: Optional[LeafSystem] = None  # sensor.kind lrf_scan
 
 
 def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,
@@ -65,13 +70,19 @@ def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderM
         builder.Connect(leader.GetOutputPort(name), sensor.GetInputPort(name))
     if sensor.HasInputPort("robot_pose"):
         builder.Connect(leader.GetOutputPort("tracked_frame"), sensor.GetInputPort("robot_pose"))
-    for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
-        builder.Connect(sensor.GetOutputPort(name), estimator.GetInputPort(name))
+    measurements, perception = sensor, None
+    if config.sensor.kind == "lrf_scan":
+        measurements = perception = add_scan_perception(builder, params.perception_params(config))
+        for name in ("scan", "scan_pose", "scan_time"):
+            builder.Connect(sensor.GetOutputPort(name), perception.GetInputPort(name))
+    for name, _ in MEASUREMENT_PORTS:
+        builder.Connect(measurements.GetOutputPort(name), estimator.GetInputPort(name))
     logger, rows = log_ports(builder, {name: estimator.GetOutputPort(name) for name in ESTIMATOR_SIGNALS},
                              config.controller.dt)
     diagram = builder.Build()
     diagram.set_name("EstimationDiagram")
-    return diagram, EstimationHandles(leader=leader, sensor=sensor, estimator=estimator, logger=logger, rows=rows)
+    return diagram, EstimationHandles(leader=leader, sensor=sensor, estimator=estimator, logger=logger, rows=rows,
+                                      perception=perception)
 
 
 def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,

@@ -1,5 +1,9 @@
 """The follow diagram: the simulated world (leader, sensor, base) around the follower diagram.
 
+The world's sensor is the mocap (measured poses) or, for sensor.kind lrf_scan, the laser
+scanners (scans, their pose and time stamp), whose perception is inside the follower: the
+sensor's outputs go to the follower inputs of the same names (`diagrams.follower.follower_inputs`).
+
 No math here: the blocks come from `systems/`, each added by its own `add_*` helper, and
 every signal is logged at the control period: all of them through one Multiplexer into one
 VectorLogSink (one publish event per period instead of one per signal; `log_slices` says
@@ -9,14 +13,14 @@ period instead of one per signal.
 """
 
 import dataclasses
-from typing import Dict
+from typing import Dict, Optional
 
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import VectorLogSink
 
 from diagrams import params
 from diagrams.scenario import ScenarioConfig
-from diagrams.follower import add_follower
+from diagrams.follower import BASE_STATE, add_follower, follower_inputs
 from diagrams.logging import log_ports
 from systems.leader import PORT_SLICES, add_leader
 from systems.mocap_sensor import add_sensor
@@ -53,12 +57,13 @@ class FollowHandles:
     one VectorLogSink of the concatenated signals, shared) and its rows in that logger."""
 
     leader: LeafSystem
-    sensor: LeafSystem
+    sensor: LeafSystem  # MocapSensor, or for lrf_scan the LrfScanner
     estimator: LeafSystem
     controller: LeafSystem
     base: LeafSystem
     loggers: Dict[str, VectorLogSink]
     log_slices: Dict[str, slice] = dataclasses.field(default_factory=dict)
+    perception: Optional[LeafSystem] = None  # lrf_scan: the follower's ScanPerception
 
 
 def build_follow_diagram(config: ScenarioConfig, log: bool = True):
@@ -84,19 +89,21 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         connect(leader.GetOutputPort(name), sensor.GetInputPort(name))
     if sensor.HasInputPort("robot_pose"):
         connect(base.GetOutputPort("robot_pose"), sensor.GetInputPort("robot_pose"))
-    for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
-        connect(sensor.GetOutputPort(name), follower.GetInputPort(name))
-    for name in ("robot_pose", "robot_velocity"):
-        connect(base.GetOutputPort(name), follower.GetInputPort(name))
+    for name in follower_inputs(config.sensor.kind):
+        connect((base if name in BASE_STATE else sensor).GetOutputPort(name), follower.GetInputPort(name))
     connect(follower.GetOutputPort("command"), base.GetInputPort("command"))
 
     blocks = dict(leader=leader, sensor=sensor, estimator=inside.estimator, controller=inside.controller, base=base)
-    # what the logger reads: the follower's exported outputs, the world's blocks' own
+    # what the logger reads: the follower's exported outputs, the world's blocks' own (the
+    # measured poses: the mocap's, or the follower's perception's)
     sources = dict(blocks, estimator=follower, controller=follower)
+    if inside.perception is not None:
+        sources["sensor"] = follower
     loggers = {}
     signals = dict(LOGGED_SIGNALS)
     if sensor.HasOutputPort("scan"):  # sensor.kind lrf_scan: the raw ranges too
-        signals["lrf_scan"] = ("sensor", "scan")
+        signals["lrf_scan"] = ("scanner", "scan")
+        sources["scanner"] = sensor
     log_slices = {}
     if log:
         # the leader's signals from its `sample` port, once for all of them
@@ -113,4 +120,4 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         loggers = {log_name: logger for log_name in signals}
     diagram = builder.Build()
     diagram.set_name("FollowDiagram")
-    return diagram, FollowHandles(loggers=loggers, log_slices=log_slices, **blocks)
+    return diagram, FollowHandles(loggers=loggers, log_slices=log_slices, perception=inside.perception, **blocks)

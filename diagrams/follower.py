@@ -1,53 +1,73 @@
 """The follower: what runs on the robot's computer, one Diagram with exported ports.
 
-    measured_waist_pose ─┐
-    measured_feet ───────┼─► DancerEstimator ── predicted_target, current_target ─┐
-    measurement_status ──┘                                                         ▼
-    robot_pose, robot_velocity ─────────────────────────────────────────────► FollowerMpc ─► command
+    scan, scan_pose, scan_time ─► ScanPerception ─┐   (sensor.kind lrf_scan only)
+    measured_waist_pose ─┐                        │
+    measured_feet ───────┼─ (mocap) ──────────────┴─► DancerEstimator ── predicted_target, current_target ─┐
+    measurement_status ──┘                                                                                ▼
+    robot_pose, robot_velocity ───────────────────────────────────────────────────────────────► FollowerMpc ─► command
 
 Built the same way for every world (as Drake's `MakeHardwareStation` separates the station from
 its controllers): `build_follow_diagram` wires it to the simulated world's leader, sensor and
 base; `diagrams.hil` wires it to LCM, for the world in another process or a real base.
 
-Exported input ports (what a robot's drivers deliver; W frame, SI, headings continuous):
-`measured_waist_pose` 3 (x m, y m, heading rad), `measured_feet` 4 (lx, ly, rx, ry m),
-`measurement_status` 2 ([valid 0/1, sample time s]), `robot_pose` 3 (x m, y m, theta rad),
-`robot_velocity` 3 (m/s, m/s, rad/s).
+Exported input ports (what a robot's drivers deliver; W frame, SI, headings continuous), by
+sensor.kind (`follower_inputs`):
+  - mocap: `measured_waist_pose` 3 (x m, y m, heading rad), `measured_feet` 4 (lx, ly, rx,
+    ry m), `measurement_status` 2 ([valid 0/1, sample time s]): the mocap's measured poses.
+  - lrf_scan: `scan` (n_scanners * n_beams, 2728 with the default mounts) [m] the ranges of
+    the four laser scanners (layout: `systems.scan_perception.ScanPerception`),
+    `scan_pose` 3 (x m, y m, theta rad) the robot's pose at the scan's time stamp,
+    `scan_time` 1 [s] that time stamp (-inf: no scan yet). The perception inside makes the
+    measured poses.
+  - both: `robot_pose` 3 (x m, y m, theta rad), `robot_velocity` 3 (m/s, m/s, rad/s).
 Exported output ports: `command` 3 (velocity or acceleration of the base by controller.kind),
 `solver_status` 4, and for logging `predicted_target` 3N, `current_target` 3,
-`estimated_state` 6, `estimated_phase` 2 (docs/INTERFACES.md).
+`estimated_state` 6, `estimated_phase` 2 (docs/INTERFACES.md); for lrf_scan also the
+perception's `measured_waist_pose` 3, `measured_feet` 4, `measurement_status` 2.
 
-The sensing block itself (mocap poses, or laser scans with their perception) is the world's:
-the follower takes the measured poses.
+The world's sensing block is the mocap (poses) or the scanners (scans); the perception of
+the scans is the follower's.
 """
 
 import dataclasses
+from typing import Optional
 
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import add_estimator
+from systems.measurement import PORTS as MEASUREMENT_PORTS
 from systems.mpc import add_controller
+from systems.scan_perception import add_scan_perception
 
-FOLLOWER_INPUTS = ("measured_waist_pose", "measured_feet", "measurement_status", "robot_pose", "robot_velocity")
+MEASUREMENTS = tuple(name for name, _ in MEASUREMENT_PORTS)  # measured_waist_pose, measured_feet, measurement_status
+SCANS = ("scan", "scan_pose", "scan_time")  # the lrf_scan follower's sensor inputs
+BASE_STATE = ("robot_pose", "robot_velocity")
 FOLLOWER_OUTPUTS = ("command", "solver_status", "predicted_target", "current_target", "estimated_state",
                     "estimated_phase")
 
 
+def follower_inputs(sensor_kind: str) -> tuple:
+    """The follower's exported input ports for sensor.kind `sensor_kind`."""
+    return (SCANS if sensor_kind == "lrf_scan" else MEASUREMENTS) + BASE_STATE
+
+
+
 @dataclasses.dataclass
 class FollowerBlocks:
-    """The blocks inside a follower diagram."""
+    """The blocks inside a follower diagram (perception: sensor.kind lrf_scan only)."""
 
     estimator: LeafSystem
     controller: LeafSystem
+    perception: Optional[LeafSystem] = None
 
 
 def make_follower_diagram(config: ScenarioConfig):
     """The follower of `config` as a Diagram named "Follower" with the exported ports above.
 
     Args:
-        config: the scenario (its dancer, estimator and controller sections are used).
+        config: the scenario (its sensor, dancer, estimator and controller sections are used).
 
     Returns:
         (diagram, FollowerBlocks).
@@ -55,11 +75,20 @@ def make_follower_diagram(config: ScenarioConfig):
     builder = DiagramBuilder()
     estimator = add_estimator(builder, params.estimator_params(config))
     controller = add_controller(builder, params.controller_params(config))
-    for name in ("measured_waist_pose", "measured_feet", "measurement_status"):
-        builder.ExportInput(estimator.GetInputPort(name), name)
+    perception = None
+    if config.sensor.kind == "lrf_scan":
+        perception = add_scan_perception(builder, params.perception_params(config))
+        for name in SCANS:
+            builder.ExportInput(perception.GetInputPort(name), name)
+        for name in MEASUREMENTS:
+            builder.Connect(perception.GetOutputPort(name), estimator.GetInputPort(name))
+            builder.ExportOutput(perception.GetOutputPort(name), name)
+    else:
+        for name in MEASUREMENTS:
+            builder.ExportInput(estimator.GetInputPort(name), name)
     for name in ("predicted_target", "current_target"):
         builder.Connect(estimator.GetOutputPort(name), controller.GetInputPort(name))
-    for name in ("robot_pose", "robot_velocity"):
+    for name in BASE_STATE:
         builder.ExportInput(controller.GetInputPort(name), name)
     for name in ("command", "solver_status"):
         builder.ExportOutput(controller.GetOutputPort(name), name)
@@ -67,7 +96,7 @@ def make_follower_diagram(config: ScenarioConfig):
         builder.ExportOutput(estimator.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("Follower")
-    return diagram, FollowerBlocks(estimator=estimator, controller=controller)
+    return diagram, FollowerBlocks(estimator=estimator, controller=controller, perception=perception)
 
 
 def add_follower(builder: DiagramBuilder, config: ScenarioConfig):

@@ -15,8 +15,11 @@ import numpy as np
 from diagrams import recorded
 from diagrams.scenario import ScenarioConfig
 from systems.estimator import EstimatorParams
+from systems.faults import MEASUREMENT_FAULTS
 from systems.follower_base import CONTROLLER_FAULTS, ControllerParams, FaultWindow
+from systems.lrf_scan_sensor import lrf_setup
 from systems.mpc_qp import KinematicBounds
+from systems.scan_perception import ScanPerceptionParams
 from systems.omnibase import command_kind_of_controller
 
 
@@ -33,6 +36,16 @@ def leader_params(config: ScenarioConfig) -> dict:
 def sensor_params(config: ScenarioConfig) -> dict:
     """Keyword arguments of `systems.mocap_sensor.add_sensor` (besides the builder)."""
     return dict(sensor_config=config.sensor, seed=config.sim.seed)
+
+
+def perception_params(config: ScenarioConfig) -> ScanPerceptionParams:
+    """The argument of `systems.scan_perception.add_scan_perception` (sensor.kind lrf_scan):
+    the perception of sensor.lrf, the scanners' period and offset, and the measurement-level
+    faults of sensor.faults (`systems.faults.MEASUREMENT_FAULTS`)."""
+    _, _, perception = lrf_setup(config.sensor.lrf)
+    faults = tuple(f for f in config.sensor.faults if f.kind in MEASUREMENT_FAULTS)
+    return ScanPerceptionParams(perception=perception, period_s=float(config.sensor.period_s),
+                                offset_s=float(config.sensor.offset_s), injected_faults=faults)
 
 
 def base_params(config: ScenarioConfig, leader_motion=None) -> dict:

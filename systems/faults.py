@@ -26,6 +26,10 @@ import numpy as np
 
 from systems.sampling import interp_columns
 
+# The kinds that `apply_measurement_faults` applies to a measurement (the lrf_scan mode's
+# perception applies them; its scanner applies the scan-level "delay", "occlusion", "spurious").
+MEASUREMENT_FAULTS = ("dropout", "heading_flip", "outlier", "garbage")
+
 _FAR = 1.0e3  # an occluded leg's circle is moved this far away (beyond every scanner's DMAX)
 
 

@@ -1,16 +1,23 @@
-"""The `lrf_scan` sensor (paper Sect. VI): laser scans and perception in the loop.
+"""The `lrf_scan` sensor (paper Sect. VI), world side: four laser scanners on the robot.
 
-Every `sensor.period_s` (0.028 s, the UBG-04LX-F01's scan time) the block casts the four
-scans of `systems/lrf_scan.py` from the robot's current pose against the leader (the waist
-ellipse turning with the leader's heading, a leg circle at each foot), runs the tracker of
-`systems/perception.py` on them, and outputs what the mocap mode outputs (same port names
-and layouts, docs/INTERFACES.md) plus the raw ranges.
+Every `sensor.period_s` (0.028 s, the UBG-04LX-F01's scan time) the `LrfScanner` casts the
+four scans of `systems/lrf_scan.py` from the robot's current pose against the leader (the
+waist ellipse turning with the leader's heading, a leg circle at each foot) and outputs what
+a real robot's scanner drivers deliver: the ranges, the robot pose the scan was taken from
+(a real robot pairs each scan with its odometry at the scan's time stamp) and that time
+stamp. The perception that turns scans into measured poses runs on the robot's computer:
+`systems.scan_perception.ScanPerception`, inside the follower diagram (diagrams/follower.py).
 
-Pure functions carry the math (`lrf_setup`, `measure_lrf_scan`, `flatten_scans`,
+Faults. The scan-level faults of `sensor.faults` (systems/faults.py) are the world's and
+act here: "delay" (the scanner sees the truth of `size` s ago), "occlusion" (a leg leaves the
+ray casting), "spurious" (random ranges). The measurement-level ones act where the
+measurement is made, in the perception (see `systems.scan_perception`).
+
+Pure functions carry the math (`lrf_setup`, `cast_lrf_scan`, `flatten_scans`,
 `unflatten_scans`, `generator_from_uniforms`), so a test or an analysis can reproduce the
-block's stream without Drake; the `LrfScanSensor` LeafSystem only declares ports, state and
+block's stream without Drake; the `LrfScanner` LeafSystem only declares ports, state and
 the periodic event and calls them. `systems.mocap_sensor.add_sensor` builds it for sensor.kind
-`lrf_scan`; its ports are the mocap sensor's, plus `scan`.
+`lrf_scan`.
 
 Randomness. pydrake 1.51 does not call a Python `SetRandomState` override, so (as the mocap
 mode does with standard normals) a Drake `RandomSource` (kUniform, `SEED_SIZE` values a
@@ -19,13 +26,9 @@ period) feeds the `noise_seed` input; each scan builds a numpy Generator from th
 itself in `diagram.SetRandomContext(context, RandomGenerator(seed))`, so runs are
 reproducible and seed-dependent. Left unconnected, the block draws the uniforms from a numpy
 Generator in its abstract state, seeded by the constructor's `seed`.
-
-State. The perception tracker (`LrfPerception`) lives in abstract state: Drake clones it with
-the context (a deep copy, which continues exactly as the original: tests/test_perception.py).
 """
 
 
-import copy
 import dataclasses
 import math
 from typing import TYPE_CHECKING, Dict, List, Optional, Tuple
@@ -37,9 +40,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
 from systems import faults as _faults
-from systems import measurement
 from systems.lrf_scan import LeaderBody, LrfMountConfig, ScannerParams, simulate_scans
-from systems.perception import LrfPerception, PerceptionConfig, PerceptionOutput
+from systems.perception import PerceptionConfig
 
 if TYPE_CHECKING:  # the sensor section lives with the mocap sensor, which imports this module
     from systems.mocap_sensor import SensorConfig
@@ -135,8 +137,7 @@ def generator_from_uniforms(u) -> np.random.Generator:
     return np.random.default_rng(words)
 
 
-def measure_lrf_scan(
-    perception: LrfPerception,
+def cast_lrf_scan(
     robot_pose,
     waist_pose,
     left_foot,
@@ -146,21 +147,20 @@ def measure_lrf_scan(
     rng: Optional[np.random.Generator],
     t: Optional[float] = None,
     faults=(),
-) -> Tuple[Dict[str, np.ndarray], PerceptionOutput]:
-    """One scan instant: cast the four scans, update the tracker (mutates `perception`).
+) -> Dict[str, np.ndarray]:
+    """One scan instant: the four scans (world side; the perception is `LrfPerception.update`).
 
     Args:
-        perception: the tracker, updated in place.
         robot_pose: (3,) the robot (controlled frame) in W; the scanners ride on it.
         waist_pose: (3,) true waist (x, y, heading) W; the waist ellipse turns with it.
         left_foot, right_foot: (>=2,) true feet W; a leg circle stands on each.
         mounts, body: from `lrf_setup`.
         rng: noise and drop-outs of this scan (None: ideal ranges).
-        t: scan time [s] (the tracker's leg velocities use the time between scans).
+        t: scan time [s] (for the faults).
         faults: active `sensor.faults` entries of kind occlusion / spurious (systems/faults.py).
 
     Returns:
-        (scans {name: ranges (n_beams,)}, the perception's output).
+        {scanner name: ranges (n_beams,)}.
     """
     rp = np.asarray(robot_pose, dtype=float)
     if faults:
@@ -170,74 +170,52 @@ def measure_lrf_scan(
     if faults:
         scans = _faults.corrupt_scans(scans, t, faults, rng if rng is not None else np.random.default_rng(0),
                                       mounts.scanner)
-    return scans, perception.update(scans, rp, t)
+    return scans
 
 
-def held_measurement(out: PerceptionOutput, previous: np.ndarray, t: float) -> np.ndarray:
-    """The sensor's state row [waist 3, feet 4, valid, sample time] after a scan.
-
-    Never NaN: an entry the perception does not have (before the first fit, a lost leg)
-    keeps its previous value (zero before any), and then valid = 0 anyway.
-    """
-    values = np.array(previous, dtype=float, copy=True)
-    fresh = np.concatenate([out.waist_pose, out.feet])
-    ok = np.isfinite(fresh)
-    values[:7][ok] = fresh[ok]
-    values[measurement.STATUS] = (1.0 if out.valid else 0.0, t)
-    return values
+# The scanner's discrete state: [ranges (n), scan pose (3), scan time (1)].
+NO_SCAN_TIME_S = -np.inf  # the `scan_time` before the first scan
 
 
-class _Tracker:
-    """Abstract-state holder of the tracker; deep copies share the (never mutated) config."""
+class LrfScanner(LeafSystem):
+    """Four laser scanners on the robot looking at the leader (sensor.kind lrf_scan, world side).
 
-    def __init__(self, perception: LrfPerception, rng: np.random.Generator):
-        self.perception = perception
-        self.rng = rng  # fallback source of the seed uniforms (noise_seed unconnected)
-
-    def __deepcopy__(self, memo):
-        new = _Tracker.__new__(_Tracker)
-        p = LrfPerception.__new__(LrfPerception)
-        for k, v in self.perception.__dict__.items():
-            p.__dict__[k] = v if k == "config" else copy.deepcopy(v, memo)
-        new.perception = p
-        new.rng = copy.deepcopy(self.rng, memo)
-        return new
-
-
-class LrfScanSensor(LeafSystem):
-    """The leader as seen through four laser scanners and the perception (sensor.kind lrf_scan).
+    Periodic unrestricted update every `sensor.period_s` from `sensor.offset_s`: casts the
+    scans (`cast_lrf_scan`) with the scan-level faults (delay, occlusion, spurious).
 
     Input ports: `waist_pose` 3, `left_foot` 3, `right_foot` 3 (truth, W), `robot_pose` 3
-    (the base's pose; the scanners ride on it), `noise_seed` 2 (uniforms in [0, 1) from the
-    RandomSource that `add_lrf_scan_sensor` adds; optional, see the module docstring).
-    Output ports (held between scans; zero with valid = 0 before the first):
-    `measured_waist_pose` 3 (x, y, heading W, heading continuous), `measured_feet` 4
-    (lx, ly, rx, ry W), `measurement_status` 2 = [valid 0/1, sample time s] (valid = the waist
-    was fitted on this scan and both legs are tracked; an invalid scan holds the previous
-    values, never NaN), and `scan` (n_scanners * n_beams) = the raw ranges of the last scan,
-    flattened scanner after scanner in the order waist_0, waist_1, legs_0, legs_1 (with the
-    default mounts: 4 x 682 = 2728), each scanner's beams from its first step (AMIN, -119.5
-    deg, clockwise-most) to its last (AMAX); values below 0.02 m are SCIP error codes * 1e-3
-    (`systems/lrf_scan.py`). `unflatten_scans` splits a row back.
+    (x m, y m, theta rad W: the base's pose; the scanners ride on it), `noise_seed` 2
+    (uniforms in [0, 1) from the RandomSource that `add_lrf_scan_sensor` adds; optional, see
+    the module docstring).
+    Output ports (held between scans; what a robot's scanner drivers deliver):
+      - `scan` (n_scanners * n_beams; 4 x 682 = 2728 with the default mounts) [m]: the
+        ranges of the last scan, flattened scanner after scanner in the order waist_0,
+        waist_1, legs_0, legs_1, each scanner's beams from its first step (AMIN, -119.5 deg,
+        clockwise-most) to its last (AMAX); values below 0.02 m are SCIP error codes * 1e-3
+        (`systems/lrf_scan.py`). `unflatten_scans` splits a row back. Zeros before the first.
+      - `scan_pose` 3 (x m, y m, theta rad W, theta continuous): the robot's pose when the
+        scan was taken (the odometry a real robot pairs with the scan's time stamp).
+      - `scan_time` 1 [s]: the scan's time stamp; -inf (`NO_SCAN_TIME_S`) before the first.
     """
 
     def __init__(self, config: "SensorConfig", seed: int = 0):
         super().__init__()
-        self.set_name("LrfScanSensor")
+        self.set_name("LrfScanner")
         if config.kind != "lrf_scan":
-            raise ValueError(f"LrfScanSensor needs sensor.kind 'lrf_scan', got {config.kind!r}")
+            raise ValueError(f"LrfScanner needs sensor.kind 'lrf_scan', got {config.kind!r}")
         self._config = config
-        self._mounts, self._body, self._perception_config = lrf_setup(config.lrf)
+        self._mounts, self._body, _ = lrf_setup(config.lrf)
         self._n_scan = len(scan_names(self._mounts)) * self._mounts.scanner.n_beams
         self._waist_in = self.DeclareVectorInputPort("waist_pose", 3)
         self._lfoot_in = self.DeclareVectorInputPort("left_foot", 3)
         self._rfoot_in = self.DeclareVectorInputPort("right_foot", 3)
         self._robot_in = self.DeclareVectorInputPort("robot_pose", 3)
         self._seed_in = self.DeclareVectorInputPort("noise_seed", SEED_SIZE)
-        self._meas_index = self.DeclareDiscreteState(measurement.SIZE)
-        self._scan_index = self.DeclareDiscreteState(self._n_scan)
-        tracker = _Tracker(LrfPerception(self._perception_config), np.random.default_rng(int(seed)))
-        self._tracker_index = self.DeclareAbstractState(AbstractValue.Make(tracker))
+        n = self._n_scan
+        initial = np.zeros(n + 4)
+        initial[-1] = NO_SCAN_TIME_S
+        self._scan_index = self.DeclareDiscreteState(initial)
+        self._rng_index = self.DeclareAbstractState(AbstractValue.Make(np.random.default_rng(int(seed))))
         # Injected faults (sensor.faults, systems/faults.py); a delay needs the truth's history.
         self._faults = list(config.faults)
         self._delay_index = None
@@ -245,11 +223,9 @@ class LrfScanSensor(LeafSystem):
             self._delay_index = self.DeclareAbstractState(AbstractValue.Make(
                 _faults.DelayLine(_faults.max_delay(self._faults), config.period_s)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period_s, config.offset_s, self._sample)
-        for name, block in measurement.PORTS:
-            self.DeclareVectorOutputPort(name, block.stop - block.start, self._out(block),
+        for name, rows in (("scan", slice(0, n)), ("scan_pose", slice(n, n + 3)), ("scan_time", slice(n + 3, n + 4))):
+            self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._out(rows),
                                          prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("scan", self._n_scan, self._calc_scan,
-                                     prerequisites_of_calc={self.xd_ticket()})
 
     @property
     def config(self) -> "SensorConfig":
@@ -264,53 +240,40 @@ class LrfScanSensor(LeafSystem):
         return self._body
 
     @property
-    def perception_config(self) -> PerceptionConfig:
-        return self._perception_config
+    def scan_size(self) -> int:
+        """Ranges in the `scan` output (n_scanners * n_beams)."""
+        return self._n_scan
 
     def get_noise_input_port(self):
         return self._seed_in
 
-    def tracker(self, context) -> LrfPerception:
-        """The perception tracker in `context` (for diagnostics; do not mutate)."""
-        return context.get_abstract_state(self._tracker_index).get_value().perception
-
-    def _out(self, block: slice):
+    def _out(self, rows: slice):
         def calc(context, output: BasicVector):
-            output.SetFromVector(context.get_discrete_state(self._meas_index).value()[block])
+            output.SetFromVector(context.get_discrete_state(self._scan_index).value()[rows])
 
         return calc
 
-    def _calc_scan(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._scan_index).value())
-
     def _sample(self, context, state):
-        holder = state.get_mutable_abstract_state(self._tracker_index).get_value()
         if self._seed_in.HasValue(context):
             uniforms = self._seed_in.Eval(context)
         else:
-            uniforms = holder.rng.random(SEED_SIZE)
+            uniforms = state.get_mutable_abstract_state(self._rng_index).get_value().random(SEED_SIZE)
         t = context.get_time()
         truth = (self._waist_in.Eval(context), self._lfoot_in.Eval(context), self._rfoot_in.Eval(context))
         if self._delay_index is not None:
             line = state.get_mutable_abstract_state(self._delay_index).get_value()
             truth = _faults.delayed_truth(t, *truth, self._faults, line)
-        scans, out = measure_lrf_scan(
-            holder.perception, self._robot_in.Eval(context), *truth, self._mounts, self._body,
-            generator_from_uniforms(uniforms), t, _faults.active(self._faults, t))
-        previous = context.get_discrete_state(self._meas_index).value()
-        values = held_measurement(out, previous, t)
-        if self._faults:
-            m = measurement
-            values[m.WAIST], values[m.FEET], values[m.VALID] = _faults.apply_measurement_faults(
-                t, values[m.WAIST], values[m.FEET], values[m.VALID], self._faults)
-        state.get_mutable_discrete_state(self._meas_index).set_value(values)
-        state.get_mutable_discrete_state(self._scan_index).set_value(flatten_scans(scans, self._mounts))
+        pose = self._robot_in.Eval(context)
+        scans = cast_lrf_scan(pose, *truth, self._mounts, self._body, generator_from_uniforms(uniforms), t,
+                              _faults.active(self._faults, t))
+        state.get_mutable_discrete_state(self._scan_index).set_value(
+            np.concatenate([flatten_scans(scans, self._mounts), pose, [t]]))
 
 
-def add_lrf_scan_sensor(builder, sensor_config: "SensorConfig", seed: int = 0) -> LrfScanSensor:
-    """Adds the LrfScanSensor and its seed source (a RandomSource named "SensorNoise",
-    kUniform, re-seeded by `SetRandomContext`) to a DiagramBuilder. Returns the sensor."""
-    sensor = builder.AddSystem(LrfScanSensor(sensor_config, seed=seed))
+def add_lrf_scan_sensor(builder, sensor_config: "SensorConfig", seed: int = 0) -> LrfScanner:
+    """Adds the LrfScanner and its seed source (a RandomSource named "SensorNoise",
+    kUniform, re-seeded by `SetRandomContext`) to a DiagramBuilder. Returns the scanner."""
+    sensor = builder.AddSystem(LrfScanner(sensor_config, seed=seed))
     noise = builder.AddSystem(RandomSource(RandomDistribution.kUniform, SEED_SIZE, sensor_config.period_s))
     noise.set_name("SensorNoise")
     builder.Connect(noise.get_output_port(0), sensor.get_noise_input_port())

@@ -9,9 +9,10 @@ phase, the centre of pressure or any model state.
 Modes (`SensorConfig.kind`):
 
 - `mocap`: the paper's simulation (Sect. V): motion-capture quality, truth plus white noise.
-- `lrf_scan`: the experiment (Sect. VI), ellipse fitting on laser scans, with the same
-  output ports plus `scan` (the raw ranges): `systems.lrf_scan_sensor.LrfScanSensor`, which
-  `add_sensor` builds for this kind.
+- `lrf_scan`: the experiment (Sect. VI), laser scans: the world's block is the scanners,
+  `systems.lrf_scan_sensor.LrfScanner` (`add_sensor` builds it for this kind; outputs `scan`,
+  `scan_pose`, `scan_time`), and the ellipse fitting on the scans is the follower's
+  (`systems.scan_perception.ScanPerception`, whose outputs are this block's).
 
 Randomness. The noise must follow `diagram.SetRandomContext(context, RandomGenerator(seed))`.
 pydrake 1.51 does not let a Python LeafSystem override `System::SetRandomState` (the
@@ -113,10 +114,10 @@ def measure_mocap(waist_pose, left_foot, right_foot, standard_normals, std_vecto
 
 
 def _measure_lrf_scan(*args, **kwargs):
-    """The `lrf_scan` mode is the block `systems.lrf_scan_sensor.LrfScanSensor` (built by
+    """The `lrf_scan` mode is the block `systems.lrf_scan_sensor.LrfScanner` (built by
     `add_sensor`); its stream needs the robot's poses, so `sample_motion` has no such mode."""
     raise NotImplementedError(
-        "sensor.kind 'lrf_scan' is systems.lrf_scan_sensor.LrfScanSensor (add_sensor builds it); "
+        "sensor.kind 'lrf_scan' is systems.lrf_scan_sensor.LrfScanner (add_sensor builds it); "
         "sample_motion and MocapSensor are the mocap mode only")
 
 

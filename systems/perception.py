@@ -40,6 +40,7 @@ side of the leader's heading each lies on.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Dict, List, Optional, Tuple
 
@@ -543,6 +544,15 @@ class LrfPerception:
     def __init__(self, config: Optional[PerceptionConfig] = None):
         self.config = config or PerceptionConfig()
         self.reset()
+
+    def __deepcopy__(self, memo):
+        """A copy that continues exactly as this tracker (what Drake makes of an abstract
+        state); the config, never mutated, is shared."""
+        new = LrfPerception.__new__(LrfPerception)
+        memo[id(self)] = new
+        for key, value in self.__dict__.items():
+            new.__dict__[key] = value if key == "config" else copy.deepcopy(value, memo)
+        return new
 
     def reset(self) -> None:
         self._waist: Optional[np.ndarray] = None  # (3,) continuous heading

@@ -5,7 +5,8 @@ import pytest
 from pbdr.cli import main
 
 BLOCKS = ("WaltzLeader", "DancerEstimator", "FollowerMpc", "Omnibase")
-SENSOR = {"sim-velocity": "MocapSensor", "experiment-acceleration": "LrfScanSensor"}
+# the sensing blocks: the world's mocap, or the world's scanners and the follower's perception
+SENSOR = {"sim-velocity": ("MocapSensor",), "experiment-acceleration": ("LrfScanner", "ScanPerception")}
 
 
 @pytest.mark.parametrize("scenario", ["sim-velocity", "experiment-acceleration"])
@@ -15,7 +16,7 @@ def test_pbdr_diagram_writes_dot_svg_png_naming_all_five_blocks(tmp_path, scenar
     dot = (out / "diagram.dot").read_text()
     svg = (out / "diagram.svg").read_text()
     png = (out / "diagram.png").read_bytes()
-    for block in BLOCKS + (SENSOR[scenario],):
+    for block in BLOCKS + SENSOR[scenario]:
         assert f"name={block}" in dot and block in svg, block
     for port in ("predicted_target", "robot_pose", "command", "measured_waist_pose"):
         assert port in dot and port in svg, port

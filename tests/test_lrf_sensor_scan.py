@@ -1,5 +1,6 @@
-"""The lrf_scan sensor (systems/lrf_scan_sensor.py): ports, agreement with the pure
-functions, seeding through SetRandomContext, invalid scans, a short closed loop, cost."""
+"""The lrf_scan sensor: the world's scanners (systems/lrf_scan_sensor.py) and the follower's
+perception (systems/scan_perception.py) wired together: ports, agreement with the pure
+functions, seeding through SetRandomContext, invalid scans, a short closed loop."""
 
 import copy
 
@@ -15,15 +16,16 @@ from systems.lipm import wrap_angle
 from systems.mocap_sensor import add_sensor
 from systems.lrf_scan import N_BEAMS
 from systems.lrf_scan_sensor import (
-    LrfScanSensor,
+    NO_SCAN_TIME_S,
+    LrfScanner,
+    cast_lrf_scan,
     flatten_scans,
     generator_from_uniforms,
-    held_measurement,
     lrf_setup,
-    measure_lrf_scan,
     unflatten_scans,
 )
 from systems.perception import LrfPerception
+from systems.scan_perception import ScanPerception, add_scan_perception, held_measurement
 from diagrams import params
 
 PERIOD = 0.028
@@ -40,16 +42,27 @@ def _config(**lrf):
     return config
 
 
+def measure_lrf_scan(perception, robot, waist, left, right, mounts, body, rng, t, faults=()):
+    """Scanner then perception, as the two blocks do one after the other."""
+    scans = cast_lrf_scan(robot, waist, left, right, mounts, body, rng, t, faults)
+    return scans, perception.update(scans, robot, t)
+
+
 def _diagram(config, robot=ROBOT, waist=WAIST, left=LEFT, right=RIGHT):
+    """The scanner (world) and the perception (follower) wired as in the follow diagram."""
     builder = DiagramBuilder()
     sensor = add_sensor(builder, **params.sensor_params(config))
+    perception = add_scan_perception(builder, params.perception_params(config))
+    for name in ("scan", "scan_pose", "scan_time"):
+        builder.Connect(sensor.GetOutputPort(name), perception.GetInputPort(name))
     for name, value in (("waist_pose", waist), ("left_foot", left), ("right_foot", right),
                         ("robot_pose", robot)):
         src = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
         builder.Connect(src.get_output_port(0), sensor.GetInputPort(name))
-    logs = {name: LogVectorOutput(sensor.GetOutputPort(name), builder, PERIOD)
-            for name in ("measured_waist_pose", "measured_feet", "measurement_status", "scan")}
-    return builder.Build(), sensor, logs
+    logs = {name: LogVectorOutput(perception.GetOutputPort(name), builder, PERIOD)
+            for name in ("measured_waist_pose", "measured_feet", "measurement_status")}
+    logs["scan"] = LogVectorOutput(sensor.GetOutputPort("scan"), builder, PERIOD)
+    return builder.Build(), (sensor, perception), logs
 
 
 def _run(config, seed, duration=0.3, **kw):
@@ -64,15 +77,24 @@ def _run(config, seed, duration=0.3, **kw):
 
 def test_ports_layout_and_name():
     config = _config()
-    diagram, sensor, _ = _diagram(config)
-    assert isinstance(sensor, LrfScanSensor) and sensor.get_name() == "LrfScanSensor"
-    ins = {sensor.get_input_port(i).get_name(): sensor.get_input_port(i).size()
-           for i in range(sensor.num_input_ports())}
-    assert ins == {"waist_pose": 3, "left_foot": 3, "right_foot": 3, "robot_pose": 3, "noise_seed": 2}
-    outs = {sensor.get_output_port(i).get_name(): sensor.get_output_port(i).size()
-            for i in range(sensor.num_output_ports())}
-    assert outs == {"measured_waist_pose": 3, "measured_feet": 4, "measurement_status": 2,
-                    "scan": 4 * N_BEAMS}
+    diagram, (sensor, perception), _ = _diagram(config)
+    assert isinstance(sensor, LrfScanner) and sensor.get_name() == "LrfScanner"
+
+    def ports(block, kind):
+        n = getattr(block, f"num_{kind}_ports")()
+        port = getattr(block, f"get_{kind}_port")
+        return {port(i).get_name(): port(i).size() for i in range(n)}
+
+    assert ports(sensor, "input") == {"waist_pose": 3, "left_foot": 3, "right_foot": 3, "robot_pose": 3,
+                                      "noise_seed": 2}
+    assert ports(sensor, "output") == {"scan": 4 * N_BEAMS, "scan_pose": 3, "scan_time": 1}
+    assert isinstance(perception, ScanPerception) and perception.get_name() == "ScanPerception"
+    assert ports(perception, "input") == {"scan": 4 * N_BEAMS, "scan_pose": 3, "scan_time": 1}
+    assert ports(perception, "output") == {"measured_waist_pose": 3, "measured_feet": 4, "measurement_status": 2}
+    context = diagram.CreateDefaultContext()
+    assert sensor.GetOutputPort("scan_time").Eval(sensor.GetMyContextFromRoot(context))[0] == NO_SCAN_TIME_S
+    assert np.array_equal(perception.GetOutputPort("measurement_status").Eval(
+        perception.GetMyContextFromRoot(context)), [0.0, 0.0])
     flat = np.arange(4 * N_BEAMS, dtype=float)
     parts = unflatten_scans(flat, sensor.mounts)
     assert list(parts) == ["waist_0", "waist_1", "legs_0", "legs_1"]
@@ -101,9 +123,9 @@ def test_config_in_degrees_and_yaml():
 
 
 def test_block_matches_the_pure_functions():
-    """Every scan of the block equals what the pure functions give for the same uniforms."""
+    """Every scan of the blocks equals what the pure functions give for the same uniforms."""
     config = _config()
-    diagram, sensor, logs = _diagram(config)
+    diagram, (sensor, block), logs = _diagram(config)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(4))
@@ -122,9 +144,12 @@ def test_block_matches_the_pure_functions():
         state = held_measurement(out, state, t)
         sc = sensor.GetMyContextFromRoot(context)
         assert np.array_equal(sensor.GetOutputPort("scan").Eval(sc), flatten_scans(scans, mounts))
-        assert np.array_equal(sensor.GetOutputPort("measured_waist_pose").Eval(sc), state[0:3])
-        assert np.array_equal(sensor.GetOutputPort("measured_feet").Eval(sc), state[3:7])
-        assert np.array_equal(sensor.GetOutputPort("measurement_status").Eval(sc), state[7:9])
+        assert np.array_equal(sensor.GetOutputPort("scan_pose").Eval(sc), ROBOT)
+        assert sensor.GetOutputPort("scan_time").Eval(sc)[0] == t
+        pc = block.GetMyContextFromRoot(context)
+        assert np.array_equal(block.GetOutputPort("measured_waist_pose").Eval(pc), state[0:3])
+        assert np.array_equal(block.GetOutputPort("measured_feet").Eval(pc), state[3:7])
+        assert np.array_equal(block.GetOutputPort("measurement_status").Eval(pc), state[7:9])
     assert state[7] == 1.0
     assert np.hypot(*(state[:2] - WAIST[:2])) < 0.01
     assert abs(state[2] - WAIST[2]) < np.radians(5)
@@ -143,7 +168,7 @@ def test_reproducible_with_a_seed():
 def test_tracker_state_is_a_value():
     """Cloning the context (deep copy of the abstract tracker) continues identically."""
     config = _config()
-    diagram, sensor, _ = _diagram(config)
+    diagram, (sensor, perception), _ = _diagram(config)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(2))
@@ -152,15 +177,14 @@ def test_tracker_state_is_a_value():
     simulator.AdvanceTo(0.2)
     sim2 = Simulator(diagram, clone)
     sim2.AdvanceTo(0.2)
-    for name in ("measured_waist_pose", "measured_feet", "scan"):
-        port = sensor.GetOutputPort(name)
-        assert np.array_equal(port.Eval(sensor.GetMyContextFromRoot(context)),
-                              port.Eval(sensor.GetMyContextFromRoot(clone)))
-    holder = sensor.GetMyContextFromRoot(context).get_abstract_state(0).get_value()
-    other = copy.deepcopy(holder)  # what Drake does to the abstract state
-    assert other.perception is not holder.perception
-    assert other.perception.config is holder.perception.config  # never mutated: shared
-    assert sensor.tracker(sensor.GetMyContextFromRoot(context)) is holder.perception
+    for block, name in ((perception, "measured_waist_pose"), (perception, "measured_feet"), (sensor, "scan")):
+        port = block.GetOutputPort(name)
+        assert np.array_equal(port.Eval(block.GetMyContextFromRoot(context)),
+                              port.Eval(block.GetMyContextFromRoot(clone)))
+    tracker = perception.tracker(perception.GetMyContextFromRoot(context))
+    other = copy.deepcopy(tracker)  # what a copy of the state's tracker is
+    assert isinstance(tracker, LrfPerception) and other is not tracker
+    assert other.config is tracker.config  # never mutated: shared
 
 
 def test_leader_out_of_view_gives_invalid_not_nan():

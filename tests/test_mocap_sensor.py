@@ -71,8 +71,8 @@ def test_ports_and_name():
 
 
 def test_mocap_block_points_lrf_scan_to_its_own_block():
-    """sensor.kind lrf_scan is LrfScanSensor (add_sensor builds it), not this class."""
-    with pytest.raises(NotImplementedError, match="LrfScanSensor"):
+    """sensor.kind lrf_scan is LrfScanner (add_sensor builds it), not this class."""
+    with pytest.raises(NotImplementedError, match="LrfScanner"):
         MocapSensor(SensorConfig(kind="lrf_scan"))
 
 
