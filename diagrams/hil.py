@@ -1,9 +1,15 @@
 """The hardware boundary over LCM: the follower in one process, its world in another.
 
     world process                                         follower process
-    leader ─► sensor ─► encode ─► PBDR_MEASUREMENT ─────► decode ─┐
+    leader ─► sensor ─► encode ─► PBDR_MEASUREMENT ─────► decode ─┐    (mocap)
+                              or  PBDR_SCAN ────────────► decode ─┤    (lrf_scan: the scans)
     Omnibase ─────────► encode ─► PBDR_BASE_STATE ──────► decode ─┼─► follower diagram
     Omnibase ◄─ CommandWatchdog ◄─ decode ◄─ PBDR_COMMAND ◄─ encode ◄┘  (diagrams.follower)
+
+The sensor's channel is the sensor kind's (`sensor_link`): the mocap's measured poses, or
+the laser scanners' scans (ranges, the pose they were taken from, their time stamp), whose
+perception runs in the follower. That channel's messages clock the follower
+(`run_sample_clocked`).
 
 Both sides are Drake diagrams with an `LcmInterfaceSystem` (`LcmSubscriberSystem` /
 `LcmPublisherSystem` per channel, `systems.lcm_signal.CHANNELS`), simulated in real time
@@ -30,11 +36,11 @@ from pydrake.systems.primitives import (ConstantVectorSource, Demultiplexer, Mat
                                         ZeroOrderHold)
 
 from diagrams import params
-from diagrams.follower import add_follower
+from diagrams.follower import MEASUREMENTS, SCANS, add_follower
 from diagrams.logging import log_ports
 from diagrams.scenario import ScenarioConfig
 from systems.base_state_predictor import BaseStatePredictor
-from systems.lcm_signal import SignalMessage
+from systems.lcm_signal import CHANNELS, SignalMessage, message_timestamp
 from systems.command_watchdog import CommandWatchdog, WatchdogParams
 from systems.lcm_decoder import SignalDecoder
 from systems.lcm_encoder import SignalEncoder
@@ -42,7 +48,8 @@ from systems.leader import add_leader
 from systems.mocap_sensor import add_sensor
 from systems.omnibase import add_omnibase, command_kind_of_controller
 
-# What the world logs (name -> (block key, port)), at the control period.
+# What the world logs (name -> (block key, port)), at the control period; and the sensor's
+# signals (`SensorLink.world_logs`).
 WORLD_SIGNALS = {
     "leader_waist_pose": ("leader", "waist_pose"),
     "leader_tracked_frame": ("leader", "tracked_frame"),
@@ -50,21 +57,53 @@ WORLD_SIGNALS = {
     "leader_phase": ("leader", "phase"),
     "leader_left_foot": ("leader", "left_foot"),
     "leader_right_foot": ("leader", "right_foot"),
-    "measured_waist_pose": ("sensor", "measured_waist_pose"),
-    "measurement_status": ("sensor", "measurement_status"),
     "command": ("watchdog", "command"),
     "braking": ("watchdog", "braking"),
     "received_command": ("command_decoder", "value"),
     "robot_pose": ("base", "robot_pose"),
     "robot_velocity": ("base", "robot_velocity"),
 }
-# What the follower logs.
+# What the follower logs (for lrf_scan also its perception's measured poses, and the world
+# logs the raw ranges instead of the measured poses: `sensor_link`).
 FOLLOWER_SIGNALS = ("command", "solver_status", "predicted_target", "current_target", "estimated_state",
                     "estimated_phase")
 # Before the first command: zeros, never sent (the watchdog holds the base at rest).
 NO_COMMAND = [0.0, 0.0, 0.0, -math.inf, -math.inf]
 # Before the first sample: invalid.
 NO_MEASUREMENT = [0.0] * 7 + [0.0, -math.inf]
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorLink:
+    """What the world's sensor sends the follower over LCM, by sensor.kind.
+
+    Attributes:
+        channel: the channel (a key of CHANNELS); its messages clock the follower.
+        ports: the sensor's output ports = the follower's input ports, in the channel's order.
+        sizes: their sizes.
+        default: the values before the first message (invalid: the sample time -inf).
+        world_logs: what the world logs of the sensor (log name -> port).
+        follower_logs: what the follower logs beyond FOLLOWER_SIGNALS (its exported outputs).
+    The last value of the channel is the sample's time (what PBDR_COMMAND answers).
+    """
+
+    channel: str
+    ports: tuple
+    sizes: tuple
+    default: tuple
+    world_logs: Dict[str, str]
+    follower_logs: tuple = ()
+
+
+def sensor_link(config: ScenarioConfig) -> SensorLink:
+    """The sensor's channel of `config`: PBDR_MEASUREMENT (mocap) or PBDR_SCAN (lrf_scan)."""
+    if config.sensor.kind == "lrf_scan":
+        n = len(CHANNELS["PBDR_SCAN"][1]) - 4
+        return SensorLink(channel="PBDR_SCAN", ports=SCANS, sizes=(n, 3, 1), default=(0.0,) * (n + 3) + (-math.inf,),
+                          world_logs={"lrf_scan": "scan"}, follower_logs=MEASUREMENTS)
+    return SensorLink(channel="PBDR_MEASUREMENT", ports=MEASUREMENTS, sizes=(3, 4, 2), default=tuple(NO_MEASUREMENT),
+                      world_logs={"measured_waist_pose": "measured_waist_pose",
+                                  "measurement_status": "measurement_status"})
 
 
 def over_lcm(config: ScenarioConfig) -> ScenarioConfig:
@@ -124,13 +163,18 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
         builder.Connect(leader.GetOutputPort(name), sensor.GetInputPort(name))
     if sensor.HasInputPort("robot_pose"):
         builder.Connect(base.GetOutputPort("robot_pose"), sensor.GetInputPort("robot_pose"))
-    # PBDR_MEASUREMENT: right after each sample
-    measurement = builder.AddSystem(Multiplexer([3, 4, 2]))
-    for i, name in enumerate(("measured_waist_pose", "measured_feet", "measurement_status")):
+    # the sensor's channel (PBDR_MEASUREMENT or PBDR_SCAN): right after each sample
+    link = sensor_link(config)
+    for name, size in zip(link.ports, link.sizes):
+        if sensor.GetOutputPort(name).size() != size:
+            raise ValueError(f"{link.channel} carries {name} of {size} values, the sensor gives "
+                             f"{sensor.GetOutputPort(name).size()} (sensor.lrf mounts other than Sect. VI's four?)")
+    measurement = builder.AddSystem(Multiplexer(list(link.sizes)))
+    for i, name in enumerate(link.ports):
         builder.Connect(sensor.GetOutputPort(name), measurement.get_input_port(i))
-    encoder = builder.AddSystem(SignalEncoder("PBDR_MEASUREMENT"))
+    encoder = builder.AddSystem(SignalEncoder(link.channel))
     builder.Connect(measurement.get_output_port(0), encoder.get_input_port(0))
-    publisher = _publisher(builder, "PBDR_MEASUREMENT", lcm_system, config.sensor.period_s,
+    publisher = _publisher(builder, link.channel, lcm_system, config.sensor.period_s,
                            config.sensor.offset_s + delay)
     builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
     # PBDR_BASE_STATE: at the same moments, every control period
@@ -153,8 +197,8 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     builder.Connect(base.GetOutputPort("robot_velocity"), watchdog.GetInputPort("robot_velocity"))
     builder.Connect(watchdog.GetOutputPort("command"), base.GetInputPort("command"))
     blocks = dict(leader=leader, sensor=sensor, base=base, watchdog=watchdog, command_decoder=decoder)
-    logger, rows = log_ports(builder, {name: blocks[b].GetOutputPort(p) for name, (b, p) in WORLD_SIGNALS.items()},
-                             c.dt)
+    signals = dict(WORLD_SIGNALS, **{name: ("sensor", port) for name, port in link.world_logs.items()})
+    logger, rows = log_ports(builder, {name: blocks[b].GetOutputPort(p) for name, (b, p) in signals.items()}, c.dt)
     diagram = builder.Build()
     diagram.set_name("World")
     return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
@@ -166,12 +210,13 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     builder = DiagramBuilder()
     lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
     follower, inside = add_follower(builder, config)
-    subscriber = _subscriber(builder, "PBDR_MEASUREMENT", lcm_system)
-    decoder = builder.AddSystem(SignalDecoder("PBDR_MEASUREMENT", NO_MEASUREMENT))
+    link = sensor_link(config)
+    subscriber = _subscriber(builder, link.channel, lcm_system)
+    decoder = builder.AddSystem(SignalDecoder(link.channel, list(link.default)))
     builder.Connect(subscriber.get_output_port(0), decoder.get_input_port(0))
-    split = builder.AddSystem(Demultiplexer([3, 4, 2]))
+    split = builder.AddSystem(Demultiplexer(list(link.sizes)))
     builder.Connect(decoder.get_output_port(0), split.get_input_port(0))
-    for i, name in enumerate(("measured_waist_pose", "measured_feet", "measurement_status")):
+    for i, name in enumerate(link.ports):
         builder.Connect(split.get_output_port(i), follower.GetInputPort(name))
     subscriber = _subscriber(builder, "PBDR_BASE_STATE", lcm_system)
     state = builder.AddSystem(SignalDecoder("PBDR_BASE_STATE", [0.0] * 6 + [-math.inf]))
@@ -183,19 +228,24 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     # PBDR_COMMAND: the command, the sample time it answers and the time it is sent
     outgoing = builder.AddSystem(Multiplexer([3, 1]))
     builder.Connect(follower.GetOutputPort("command"), outgoing.get_input_port(0))
-    sample_time = builder.AddSystem(MatrixGain(np.array([[0.0, 1.0]])))  # measurement_status[1]
-    builder.Connect(split.get_output_port(2), sample_time.get_input_port(0))
+    # the sample time: the last value of the channel (measurement_status[1], or scan_time)
+    last = link.sizes[-1]
+    sample_time = builder.AddSystem(MatrixGain(np.array([[0.0] * (last - 1) + [1.0]])))
+    builder.Connect(split.get_output_port(len(link.sizes) - 1), sample_time.get_input_port(0))
     builder.Connect(sample_time.get_output_port(0), outgoing.get_input_port(1))
     encoder = builder.AddSystem(SignalEncoder("PBDR_COMMAND", time_coordinate="sent_time_s"))
     builder.Connect(outgoing.get_output_port(0), encoder.get_input_port(0))
     c = config.controller
     publisher = _publisher(builder, "PBDR_COMMAND", lcm_system, c.dt, c.offset_s + config.hil.publish_delay_s)
     builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
-    logger, rows = log_ports(builder, {name: follower.GetOutputPort(name) for name in FOLLOWER_SIGNALS}, c.dt)
+    logger, rows = log_ports(builder, {name: follower.GetOutputPort(name)
+                                       for name in FOLLOWER_SIGNALS + link.follower_logs}, c.dt)
     diagram = builder.Build()
     diagram.set_name("FollowerOverLcm")
-    return LcmSide(diagram=diagram, logger=logger, rows=rows,
-                   blocks=dict(follower=follower, estimator=inside.estimator, controller=inside.controller))
+    blocks = dict(follower=follower, estimator=inside.estimator, controller=inside.controller)
+    if inside.perception is not None:
+        blocks["perception"] = inside.perception
+    return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
 
 
 def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] = None, seed: int = 0,
@@ -259,10 +309,11 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
 
 
 def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, duration_s: float, *,
-                       start_at: Optional[float] = None, seed: int = 0) -> dict:
+                       start_at: Optional[float] = None, seed: int = 0, trigger_channel: Optional[str] = None) -> dict:
     """Simulates the follower side clocked by its samples, and returns its log.
 
-    The follower waits on the link; when a sample arrives (PBDR_MEASUREMENT, sent at t on
+    The follower waits on the link; when a sample arrives (on `trigger_channel`, by default
+    the sensor's: PBDR_MEASUREMENT or PBDR_SCAN, `sensor_link`; sent at t on
     the world's clock, hil.publish_delay_s after the sample) and the base state of the same
     period (PBDR_BASE_STATE, or after hil.base_state_wait_s without it), its clock is
     advanced to t plus the controller's offset after the sample: the estimator, the MPC and
@@ -278,19 +329,21 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
         duration_s: the follower's clock stops here.
         start_at: wall time (time.time()) of the clock's 0 (the world's); None: now.
         seed: `SetRandomContext` seed.
+        trigger_channel: the channel whose messages advance the clock (None: the sensor's).
 
     Returns:
         dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
     """
     from pydrake.common import RandomGenerator
 
+    trigger = sensor_link(config).channel if trigger_channel is None else trigger_channel
     # the newest message's time stamp (`timestamp`, the world's clock when it was sent) per
     # channel: always increasing, also through dropouts and delayed samples
-    newest = {"PBDR_MEASUREMENT": -math.inf, "PBDR_BASE_STATE": -math.inf}
+    newest = {trigger: -math.inf, "PBDR_BASE_STATE": -math.inf}
 
     def stamp_of(channel):
         def take(data):
-            newest[channel] = max(newest[channel], 1e-6 * SignalMessage.decode(data).timestamp)
+            newest[channel] = max(newest[channel], 1e-6 * message_timestamp(data))
         return take
 
     for channel in newest:
@@ -313,7 +366,7 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     try:
         while context.get_time() < duration_s:
             lcm.HandleSubscriptions(10)
-            t = newest["PBDR_MEASUREMENT"]
+            t = newest[trigger]
             if t > done:
                 wait_until = time.time() + h.base_state_wait_s
                 while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:

@@ -19,11 +19,27 @@ import struct
 import numpy as np
 from drake import lcmt_drake_signal
 
+from systems.lrf_scan import LrfMountConfig
+
+
+def scan_coordinates(mounts: LrfMountConfig = LrfMountConfig()) -> tuple:
+    """The coordinates of PBDR_SCAN: one range per beam, `<scanner>_<beam>` in metres
+    (scanners waist_0, waist_1, legs_0, legs_1; beams 000 = AMIN, -119.5 deg, to 681 = AMAX;
+    a value below 0.02 m is a SCIP error code * 1e-3), then the robot's pose the scan was
+    taken from (W) and the scan's time stamp."""
+    ranges = tuple(f"{name}_{beam:03d}" for name in mounts.named_mounts()
+                   for beam in range(mounts.scanner.n_beams))
+    return ranges + ("scan_x_m", "scan_y_m", "scan_theta_rad", "scan_time_s")
+
+
 # channel -> (direction, coordinates); every value SI (m, rad, s), W frame, headings continuous.
+# PBDR_MEASUREMENT carries the mocap's measured poses (sensor.kind mocap), PBDR_SCAN the
+# laser scans (sensor.kind lrf_scan; 2732 values with the four scanners of Sect. VI).
 CHANNELS = {
     "PBDR_MEASUREMENT": ("world -> follower", (
         "waist_x_m", "waist_y_m", "waist_heading_rad", "left_foot_x_m", "left_foot_y_m",
         "right_foot_x_m", "right_foot_y_m", "valid", "sample_time_s")),
+    "PBDR_SCAN": ("world -> follower", scan_coordinates()),
     "PBDR_BASE_STATE": ("world -> follower", (
         "x_m", "y_m", "theta_rad", "xdot_mps", "ydot_mps", "thetadot_radps", "measured_time_s")),
     "PBDR_COMMAND": ("follower -> world", (
@@ -33,6 +49,28 @@ CHANNELS = {
 
 # The type's fingerprint: the first 8 bytes of every encoded message.
 _FINGERPRINT = lcmt_drake_signal().encode()[:8]
+
+
+def _coordinate_bytes(coords) -> bytes:
+    """The `coord` strings as lcmt_drake_signal encodes them (length + 1, UTF-8, NUL each)."""
+    parts = []
+    for name in coords:
+        raw = name.encode("utf-8")
+        parts.append(struct.pack(">I", len(raw) + 1) + raw + b"\0")
+    return b"".join(parts)
+
+
+# Every channel's coordinates as encoded: a message of a known channel is written and read
+# with one bytes copy or comparison instead of one Python step per coordinate (PBDR_SCAN has
+# 2732: about 2 ms each way otherwise).
+_KNOWN_COORDINATES = {tuple(coords): _coordinate_bytes(coords) for _, coords in CHANNELS.values()}
+
+
+def message_timestamp(data: bytes) -> int:
+    """The `timestamp` [us] of an encoded lcmt_drake_signal (its last 8 bytes), unread otherwise."""
+    if data[:8] != _FINGERPRINT:
+        raise ValueError("Decode error: not an lcmt_drake_signal")
+    return struct.unpack_from(">q", data, len(data) - 8)[0]
 
 
 class SignalMessage(lcmt_drake_signal):
@@ -48,6 +86,16 @@ class SignalMessage(lcmt_drake_signal):
     def __deepcopy__(self, memo):
         return self
 
+    def _encode_one(self, buf):
+        coords = tuple(self.coord[:self.dim])
+        known = _KNOWN_COORDINATES.get(coords)
+        if known is None:
+            known = _coordinate_bytes(coords)
+        buf.write(struct.pack(">i", self.dim))
+        buf.write(struct.pack(f">{self.dim}d", *self.val[:self.dim]))
+        buf.write(known)
+        buf.write(struct.pack(">q", self.timestamp))
+
     @staticmethod
     def decode(data: bytes) -> "SignalMessage":
         """The message of `data` (lcmt_drake_signal's fingerprint and encoding)."""
@@ -57,12 +105,19 @@ class SignalMessage(lcmt_drake_signal):
         dim = struct.unpack_from(">i", data, 8)[0]
         message.dim = dim
         message.val = struct.unpack_from(f">{dim}d", data, 12)
-        at, coords = 12 + 8 * dim, []
-        for _ in range(dim):
-            size = struct.unpack_from(">I", data, at)[0]
-            coords.append(data[at + 4:at + 3 + size].decode("utf-8", "replace"))
-            at += 4 + size
-        message.coord = coords
+        at = 12 + 8 * dim
+        for coords, encoded in _KNOWN_COORDINATES.items():
+            if len(coords) == dim and data.startswith(encoded, at):
+                message.coord = list(coords)
+                at += len(encoded)
+                break
+        else:
+            coords = []
+            for _ in range(dim):
+                size = struct.unpack_from(">I", data, at)[0]
+                coords.append(data[at + 4:at + 3 + size].decode("utf-8", "replace"))
+                at += 4 + size
+            message.coord = coords
         message.timestamp = struct.unpack_from(">q", data, at)[0]
         return message
 

@@ -37,6 +37,62 @@ def test_both_sides_build_with_the_channels_wired():
     assert {"estimator", "controller"} <= set(follower.blocks)
 
 
+def test_lrf_scan_sides_send_scans_and_the_follower_perceives_them():
+    """sensor.kind lrf_scan: the world publishes PBDR_SCAN (not measured poses), the
+    follower subscribes to it and holds the perception; its layout is the scanner's."""
+    from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
+
+    from diagrams.hil import sensor_link
+    from systems.lrf_scan_sensor import scan_names
+
+    config = load_scenario("experiment-velocity")
+    lcm = lcm_interface("memq://")
+    world, follower = build_world(config, lcm), build_follower_side(config, lcm)
+
+    def channels(side, kind):
+        return {s.get_name() for s in side.diagram.GetSystems() if isinstance(s, kind)}
+
+    assert any("PBDR_SCAN" in n for n in channels(world, LcmPublisherSystem))
+    assert not any("PBDR_MEASUREMENT" in n for n in channels(world, LcmPublisherSystem))
+    assert any("PBDR_SCAN" in n for n in channels(follower, LcmSubscriberSystem))
+    assert "perception" in follower.blocks and "lrf_scan" in world.rows
+    assert "measurement_status" in follower.rows and "measurement_status" not in world.rows
+    coords = CHANNELS["PBDR_SCAN"][1]
+    scanner = world.blocks["sensor"]
+    assert len(coords) == scanner.scan_size + 4 == 4 * 682 + 4
+    assert coords[0] == "waist_0_000" and coords[681] == "waist_0_681" and coords[682] == "waist_1_000"
+    assert [coords[k * 682][:-4] for k in range(4)] == scan_names(scanner.mounts)
+    assert coords[-4:] == ("scan_x_m", "scan_y_m", "scan_theta_rad", "scan_time_s")
+    assert sensor_link(config).channel == "PBDR_SCAN" and sensor_link(load_scenario("sim-velocity")).channel == \
+        "PBDR_MEASUREMENT"
+    with pytest.raises(ValueError, match="PBDR_SCAN carries scan"):  # other mounts: not this channel's layout
+        build_world(load_scenario("experiment-velocity", ["sensor.lrf.leg_mounts=[0, 0.2, 180]"]), lcm)
+
+
+def test_a_scan_message_crosses_udp_multicast_whole():
+    """PBDR_SCAN messages are 64 kB: LCM fragments them; each arrives whole and in order."""
+    import time
+
+    url = "udpm://239.255.76.67:7672?ttl=0"  # a port of its own: a `pbdr hil` may be running
+    sender, receiver = lcm_interface(url), lcm_interface(url)
+    got = []
+    receiver.Subscribe("PBDR_SCAN", lambda data: got.append(data))
+    n = len(CHANNELS["PBDR_SCAN"][1])
+    sent = [np.random.default_rng(k).uniform(0.02, 5.6, n) for k in range(5)]
+    for k, values in enumerate(sent):
+        sender.Publish("PBDR_SCAN", encode("PBDR_SCAN", values, 0.028 * k).encode())
+        time.sleep(0.01)
+        receiver.HandleSubscriptions(0)
+    deadline = time.time() + 2.0
+    while len(got) < len(sent) and time.time() < deadline:
+        receiver.HandleSubscriptions(10)
+    from systems.lcm_signal import SignalMessage
+
+    assert len(got) == len(sent) and len(got[0]) > 60_000
+    for data, values in zip(got, sent):
+        assert np.array_equal(decode("PBDR_SCAN", SignalMessage.decode(data), values * 0), values)
+
+
 def test_latency_and_missed_periods_from_arrivals():
     # samples every 10 ms from 1 s; each answered 1.5 ms later, except that of 1.50 s (lost)
     wall0 = 1000.0
@@ -100,6 +156,16 @@ def test_the_signal_message_reads_and_writes_lcmt_drake_signal_bytes():
     assert np.array_equal(back.val, values) and list(back.coord) == list(theirs.coord)
     assert back.timestamp == theirs.timestamp and back.encode() == theirs.encode()
     assert copy.deepcopy(back) is back  # immutable: Drake's copies of abstract values are free
+    # a channel's coordinates are written and read as one block: the same bytes as Drake's
+    # generated codec, for a known channel and for any other names
+    scan = encode("PBDR_SCAN", rng.normal(size=len(CHANNELS["PBDR_SCAN"][1])), 1.0)
+    theirs = lcmt_drake_signal()
+    theirs.dim, theirs.val, theirs.coord, theirs.timestamp = scan.dim, list(scan.val), list(scan.coord), scan.timestamp
+    assert scan.encode() == theirs.encode()
+    assert list(SignalMessage.decode(theirs.encode()).coord) == list(CHANNELS["PBDR_SCAN"][1])
+    theirs.dim, theirs.val, theirs.coord = 2, [1.0, 2.0], ["a", "bc"]
+    other = SignalMessage.decode(theirs.encode())
+    assert other.coord == ["a", "bc"] and other.encode() == theirs.encode()
     with pytest.raises(ValueError):
         SignalMessage.decode(b"\0" * 8 + back.encode()[8:])
 
