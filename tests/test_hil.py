@@ -140,6 +140,25 @@ def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path):
     assert metrics["pos_err_mean_m"] < 0.02  # following, not lost (timing on a shared machine varies)
 
 
+@pytest.mark.slow
+def test_an_lrf_scan_run_over_lcm_sends_scans_and_follows(tmp_path):
+    """experiment-velocity over LCM: the world sends PBDR_SCAN, the follower's perception
+    measures from nearly every scan, and the robot follows."""
+    out = tmp_path / "hil"
+    proc = subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", "experiment-velocity", "--duration", "6",
+                           "--no-figures", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["mpc_failures"] == 0 and metrics["bound_violations"] == 0
+    with np.load(out / "log.npz") as log:
+        status, scans = log["measurement_status"], log["lrf_scan"]
+    stamps = np.unique(status[np.isfinite(status[:, 1]) & (status[:, 0] > 0.5), 1])
+    assert len(stamps) > 0.9 * 6.0 / 0.028  # the follower perceived (validly) from >90 % of the scans
+    assert scans.shape[1] == 4 * 682 and np.all(np.isfinite(scans))
+    assert metrics["commands_received"] > 0.8 * metrics["scored_periods"]
+    assert metrics["pos_err_mean_m"] < 0.04  # following (pbdr simulate: 1.5 cm; timing on a shared machine varies)
+
+
 def test_the_signal_message_reads_and_writes_lcmt_drake_signal_bytes():
     import copy
 
