@@ -47,6 +47,24 @@ CHANNELS = {
 }
 
 
+def coordinate_summary(coords) -> list:
+    """The coordinates for a table: a run of numbered names (`<prefix>_000`, `<prefix>_001`,
+    ...) as one "first ... last (n)" entry, every other name as it is."""
+    out, k = [], 0
+    while k < len(coords):
+        prefix, _, number = coords[k].rpartition("_")
+        j = k
+        if prefix and number.isdigit():
+            while (j + 1 < len(coords) and coords[j + 1].rpartition("_")[0] == prefix
+                   and coords[j + 1].rpartition("_")[2] == f"{int(number) + j + 1 - k:0{len(number)}d}"):
+                j += 1
+        if j - k < 2:  # two are not a run
+            j = k
+        out.append(coords[k] if j == k else f"{coords[k]} ... {coords[j]} ({j - k + 1})")
+        k = j + 1
+    return out
+
+
 # The type's fingerprint: the first 8 bytes of every encoded message.
 _FINGERPRINT = lcmt_drake_signal().encode()[:8]
 

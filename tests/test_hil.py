@@ -212,3 +212,14 @@ def test_the_arrival_tap_stamps_each_message_of_its_channel_when_it_arrives():
     assert [SignalMessage.decode(p).val[3] for _, p in got] == [0.0, 1.0, 2.0]  # its channel only
     for (arrived, _), at in zip(got, sent):
         assert at <= arrived < at + 0.01
+
+
+def test_the_coordinate_summary_folds_numbered_runs():
+    from systems.lcm_signal import coordinate_summary
+
+    assert coordinate_summary(("a_1", "a_2", "b_001", "b_002", "b_003", "b_005", "x")) == \
+        ["a_1", "a_2", "b_001 ... b_003 (3)", "b_005", "x"]
+    scan = coordinate_summary(CHANNELS["PBDR_SCAN"][1])
+    assert scan == [f"{name}_000 ... {name}_681 (682)" for name in ("waist_0", "waist_1", "legs_0", "legs_1")] + \
+        ["scan_x_m", "scan_y_m", "scan_theta_rad", "scan_time_s"]
+    assert coordinate_summary(CHANNELS["PBDR_COMMAND"][1]) == list(CHANNELS["PBDR_COMMAND"][1])
