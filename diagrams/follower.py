@@ -1,10 +1,11 @@
 """The follower: what runs on the robot's computer, one Diagram with exported ports.
 
-    scan, scan_pose, scan_time ─► ScanPerception ─┐   (sensor.kind lrf_scan only)
-    measured_waist_pose ─┐                        │
-    measured_feet ───────┼─ (mocap) ──────────────┴─► DancerEstimator ── predicted_target, current_target ─┐
-    measurement_status ──┘                                                                                ▼
-    robot_pose, robot_velocity ───────────────────────────────────────────────────────────────► FollowerMpc ─► command
+    mocap:    measured_waist_pose, measured_feet, measurement_status ─────────────┐
+    lrf_scan: scan, scan_pose, scan_time ─► ScanPerception ─► (the same three) ───┤
+                                                                                  ▼
+                              DancerEstimator ── predicted_target, current_target ─┐
+                                                                                   ▼
+    robot_pose, robot_velocity ─────────────────────────────────────────► FollowerMpc ─► command
 
 Built the same way for every world (as Drake's `MakeHardwareStation` separates the station from
 its controllers): `build_follow_diagram` wires it to the simulated world's leader, sensor and

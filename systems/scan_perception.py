@@ -15,8 +15,8 @@ committed one. In the simulated world that event, at a scan time, reads the prev
 (Drake's events at one time see the state before any of them), so the measurement of the
 scan at t is on the outputs from t on, exactly as when the scanner and the perception were
 one block; over LCM (diagrams/hil.py), where a scan can arrive before the event, the same
-rule commits it once. A scan that two newer ones replace before any event is lost (as a
-dropped message is).
+rule commits it once. A scan that a newer one replaces before any event is lost (as a
+dropped message is; tests/test_scan_perception.py).
 
 Injected measurement faults. The measurement-level kinds of `sensor.faults` ("dropout",
 "heading_flip", "outlier", "garbage": `systems.faults.MEASUREMENT_FAULTS`) model the
@@ -26,8 +26,10 @@ has no measurement to corrupt. They are applied to the measurement row before it
 real robot `injected_faults` is empty. The scan-level faults are the world's (the scanner).
 
 State. The committed tracker (`LrfPerception`), the last measurement row and the committed
-scan's time live in abstract state: Drake clones them with the context (a deep copy, which
-continues exactly as the original: tests/test_perception.py).
+scan's time live in abstract state, one `PerceivedScans` value that is never mutated: Drake's
+copies of it (at every unrestricted update, with the context) are the value itself, and a
+new scan updates a deep copy of the tracker (which continues exactly as the original:
+tests/test_perception.py) into a new value.
 """
 
 import copy
@@ -158,10 +160,6 @@ class ScanPerception(LeafSystem):
     @property
     def params(self) -> ScanPerceptionParams:
         return self._params
-
-    @property
-    def scan_size(self) -> int:
-        return self._scan_in.size()
 
     def tracker(self, context) -> LrfPerception:
         """The committed tracker in `context` (for diagnostics; do not mutate)."""
