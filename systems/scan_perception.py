@@ -9,7 +9,9 @@ sensor's layout (`systems/measurement.py`). It sits in the follower diagram
 
 Timing. A scan is seen as soon as it is on the inputs: the outputs are the committed tracker
 (every scan before) updated by the scan on the inputs, computed once per scan (a cache
-entry: the inputs and the committed state are its prerequisites). A periodic event at the
+entry: the inputs and the committed state are its prerequisites; an update already made from
+the same committed value and the same scan is kept when an upstream block invalidates the
+inputs without changing them). A periodic event at the
 sensor's period and offset commits that update when the input holds a scan newer than the
 committed one. In the simulated world that event, at a scan time, reads the previous scan
 (Drake's events at one time see the state before any of them), so the measurement of the
@@ -34,7 +36,7 @@ tests/test_perception.py) into a new value.
 
 import copy
 import dataclasses
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -102,11 +104,21 @@ def perceive_scan(perception: LrfPerception, scan, scan_pose, scan_time: float, 
 @dataclasses.dataclass(frozen=True)
 class PerceivedScans:
     """The tracker after the scans up to `scan_time`, and its measurement row. Never mutated
-    once made (a new scan makes a new one), so the cache and the state may share one."""
+    once made (a new scan makes a new one), so the cache and the state may share one.
+
+    An update not yet committed also names what it was made from: the committed value
+    (`basis`) and the scan (`scan`, `scan_pose`), so that it is not made again from the same."""
 
     perception: LrfPerception
     row: np.ndarray
     scan_time: float = NO_SCAN_TIME_S
+    basis: Optional["PerceivedScans"] = None
+    scan: Optional[np.ndarray] = None
+    scan_pose: Optional[np.ndarray] = None
+
+    def made_from(self, basis: "PerceivedScans", scan, scan_pose, scan_time: float) -> bool:
+        return (self.basis is basis and self.scan_time == scan_time and np.array_equal(self.scan_pose, scan_pose)
+                and np.array_equal(self.scan, scan))
 
     def __copy__(self):
         return self
@@ -171,10 +183,15 @@ class ScanPerception(LeafSystem):
         if not t > committed.scan_time:
             value.set_value(committed)
             return
+        scan, pose = self._scan_in.Eval(context), self._pose_in.Eval(context)
+        if value.get_value().made_from(committed, scan, pose, t):
+            # Recomputed only because an upstream output was invalidated (Drake's
+            # Demultiplexer, over LCM, makes its outputs depend on the time): same update.
+            return
         perception = copy.deepcopy(committed.perception)
-        row = perceive_scan(perception, self._scan_in.Eval(context), self._pose_in.Eval(context), t,
-                            committed.row, self._params.injected_faults)
-        value.set_value(PerceivedScans(perception, row, t))
+        row = perceive_scan(perception, scan, pose, t, committed.row, self._params.injected_faults)
+        value.set_value(PerceivedScans(perception, row, t, basis=committed, scan=np.array(scan),
+                                       scan_pose=np.array(pose)))
 
     def _out(self, block: slice):
         def calc(context, output: BasicVector):
@@ -185,7 +202,10 @@ class ScanPerception(LeafSystem):
     def _commit(self, context, state):
         perceived = self._perceived.Eval(context)
         if perceived.scan_time > context.get_abstract_state(self._state_index).get_value().scan_time:
-            state.get_mutable_abstract_state(self._state_index).set_value(perceived)
+            # committed, it needs no record of what it was made from (and holds no chain of
+            # every earlier tracker)
+            state.get_mutable_abstract_state(self._state_index).set_value(
+                PerceivedScans(perceived.perception, perceived.row, perceived.scan_time))
 
 
 def add_scan_perception(builder, params: ScanPerceptionParams) -> ScanPerception:

@@ -102,3 +102,32 @@ def test_measurement_faults_act_on_the_perceptions_output():
         b.GetInputPort("scan_time").FixValue(context, [0.5])
         rows.append(_outputs(b, context))
     assert np.isclose(rows[0][0] - rows[1][0], 0.3) and np.array_equal(rows[0][1:], rows[1][1:])
+
+
+def test_an_upstream_block_that_depends_on_time_does_not_make_it_perceive_again(monkeypatch):
+    """Over LCM the scan comes through Drake's Demultiplexer, whose outputs depend on the
+    time: the perception must still run once per scan (it costs ~2-3 ms)."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
+
+    import systems.scan_perception as module
+
+    calls = []
+    real = module.perceive_scan
+    monkeypatch.setattr(module, "perceive_scan", lambda *a, **k: calls.append(1) or real(*a, **k))
+    block, _ = _block()
+    builder = DiagramBuilder()
+    builder.AddSystem(block)
+    scan = _scans(1)[0]
+    source = builder.AddSystem(ConstantVectorSource(np.concatenate([scan, ROBOT, [0.0]])))
+    split = builder.AddSystem(Demultiplexer([scan.size, 3, 1]))
+    builder.Connect(source.get_output_port(0), split.get_input_port(0))
+    for i, name in enumerate(("scan", "scan_pose", "scan_time")):
+        builder.Connect(split.get_output_port(i), block.GetInputPort(name))
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    first = _outputs(block, block.GetMyContextFromRoot(context))
+    for t in (0.001, 0.002, 0.01):
+        context.SetTime(t)
+        assert np.array_equal(_outputs(block, block.GetMyContextFromRoot(context)), first)
+    assert len(calls) == 1 and first[7] == 1.0
