@@ -34,7 +34,7 @@ class SignalEncoder(LeafSystem):
             prerequisites_of_calc={self.time_ticket(), self._value.ticket()})
 
     def _calc_message(self, context, output):
-        values = list(self._value.Eval(context))
+        values = self._value.Eval(context).tolist()
         if self._time_index is not None:
             values.insert(self._time_index, context.get_time())
         output.set_value(encode(self._channel, values, context.get_time()))

@@ -144,7 +144,7 @@ def encode(channel: str, values, time_s: float) -> SignalMessage:
     """The message of `channel` holding `values` (in CHANNELS order), stamped `time_s`
     (`timestamp` in microseconds)."""
     coords = CHANNELS[channel][1]
-    values = [float(v) for v in values]
+    values = np.asarray(values, dtype=float).ravel().tolist()  # Python floats, at C speed (PBDR_SCAN: 2732)
     if len(values) != len(coords):
         raise ValueError(f"{channel} holds {len(coords)} values, got {len(values)}")
     message = SignalMessage()
