@@ -70,7 +70,8 @@ def test_lrf_scan_sides_send_scans_and_the_follower_perceives_them():
 
 
 def test_a_scan_message_crosses_udp_multicast_whole():
-    """PBDR_SCAN messages are 64 kB: LCM fragments them; each arrives whole and in order."""
+    """PBDR_SCAN messages are 64 kB (LCM sends each as one datagram, near UDP's limit):
+    each arrives whole and in order."""
     import time
 
     url = "udpm://239.255.76.67:7672?ttl=0"  # a port of its own: a `pbdr hil` may be running

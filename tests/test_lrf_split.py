@@ -58,4 +58,5 @@ def test_the_fault_run_differs_from_the_clean_one():
         clean, faulty = ref["velocity__measured_waist_pose"], ref["velocity_faults__measured_waist_pose"]
         k = len(faulty)
         assert np.abs(clean[:k] - faulty).max() > 0.1
-        assert ref["velocity_faults__measurement_status"][:, 0].mean() < ref["velocity__measurement_status"][:, 0].mean()
+        valid = {run: ref[f"{run}__measurement_status"][:, 0].mean() for run in ("velocity", "velocity_faults")}
+        assert valid["velocity_faults"] < valid["velocity"]
