@@ -27,11 +27,11 @@ import numpy as np
 
 from analysis.metrics import compute_metrics
 from analysis.run_folder import provenance, write_json
-from diagrams.hil import build_world, command_arrivals, lcm_interface, run_realtime
+from diagrams.hil import build_world, command_arrivals, lcm_interface, run_realtime, sensor_link
 from diagrams.lcm_tap import ArrivalTap
 from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
-from systems.lcm_signal import SignalMessage, decode
+from systems.lcm_signal import SignalMessage, decode, message_timestamp
 
 # How often the world reads the arrival tap (its socket buffer holds about a second).
 TAP_DRAIN_PERIOD_S = 0.05
@@ -75,7 +75,8 @@ def latency_metrics(arrivals, wall_start: float, control_start_s: float, period_
 
 
 def publish_lag_metrics(sent, wall_start: float, control_start_s: float) -> dict:
-    """How late the world put its samples on the wire: per PBDR_MEASUREMENT message, its
+    """How late the world put its samples on the wire: per sensor message (PBDR_MEASUREMENT
+    or PBDR_SCAN), its
     kernel stamp (the world's own socket sees it go out) less the wall time it was due
     (wall_start + its `timestamp`); the part of the command latency that is the world's.
 
@@ -86,7 +87,7 @@ def publish_lag_metrics(sent, wall_start: float, control_start_s: float) -> dict
     """
     lag = []
     for wall, payload in sent:
-        due = 1e-6 * SignalMessage.decode(payload).timestamp
+        due = 1e-6 * message_timestamp(payload)
         if due >= control_start_s:
             lag.append(1000.0 * (wall - wall_start - due))
     lag = np.array(lag)
@@ -148,7 +149,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     record, pickups = command_arrivals(world)
     tap = ArrivalTap(scenario.hil.lcm_url, "PBDR_COMMAND")
     # the world's own messages loop back to it: their kernel stamps are when they went out
-    sent = ArrivalTap(scenario.hil.lcm_url, "PBDR_MEASUREMENT")
+    sent = ArrivalTap(scenario.hil.lcm_url, sensor_link(scenario).channel)
     killed = [False]
     drained = [0.0]
 

@@ -22,14 +22,15 @@ from analysis.bench import machine_info, machine_lines
 from analysis.hil_run import run_hil
 from analysis.runs import simulate
 from diagrams.scenario import load_scenario
-from systems.lcm_signal import CHANNELS
+from systems.lcm_signal import CHANNELS, coordinate_summary
 
 
 def channel_table() -> str:
     """The Markdown table of every LCM channel, from CHANNELS."""
     lines = ["| channel | direction | message type | coordinates, in order |", "| --- | --- | --- | --- |"]
     for name, (direction, coords) in CHANNELS.items():
-        lines.append(f"| `{name}` | {direction} | `lcmt_drake_signal` | {', '.join(f'`{c}`' for c in coords)} |")
+        shown = ", ".join(f"`{c}`" for c in coordinate_summary(coords))
+        lines.append(f"| `{name}` | {direction} | `lcmt_drake_signal` | {shown} |")
     return "\n".join(lines)
 
 
