@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from analysis.metrics import compute_metrics
-from analysis.run_folder import provenance, write_json
+from analysis.run_folder import RunFolderError, provenance, write_json
 from diagrams.hil import build_world, command_arrivals, lcm_interface, run_realtime, sensor_link
 from diagrams.lcm_tap import ArrivalTap
 from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
-from systems.lcm_signal import SignalMessage, decode, message_timestamp
+from systems.lcm_signal import CHANNELS, SignalMessage, decode, message_timestamp
 
 # How often the world reads the arrival tap (its socket buffer holds about a second).
 TAP_DRAIN_PERIOD_S = 0.05
@@ -121,6 +121,33 @@ def follower_command_line(scenario_file, url: str, start_at: float, duration_s: 
             "--start-at", repr(start_at), "--duration", repr(duration_s), "--log", str(log_file)]
 
 
+# How long `pbdr hil` listens for another run's traffic before it starts.
+LINK_CHECK_S = 0.3
+
+
+def check_link_is_free(url: str, listen_s: float = LINK_CHECK_S) -> None:
+    """Refuses to start where the channels are already in use (another `pbdr hil`, or a base,
+    on the same URL): two worlds and two followers would read each other's messages.
+
+    Raises:
+        RunFolderError: one line naming the URL and the channel heard.
+    """
+    taps = [ArrivalTap(url, channel) for channel in CHANNELS]
+    try:
+        if not taps[0].available:
+            return
+        end = time.time() + listen_s
+        while time.time() < end:
+            time.sleep(0.02)
+            for tap in taps:
+                if tap.drain():
+                    raise RunFolderError(f"{url}: {tap.channel.decode()} is already in use (another pbdr hil "
+                                         f"or a base?); give this run its own with --set hil.lcm_url=...")
+    finally:
+        for tap in taps:
+            tap.close()
+
+
 def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = None, figures: bool = True,
             quiet: bool = True) -> dict:
     """Runs world and follower over LCM for sim.duration_s and writes the run folder.
@@ -137,6 +164,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         The metrics dict (closed-loop keys only when the follower ran to the end).
     """
     out_dir = Path(out_dir)
+    check_link_is_free(scenario.hil.lcm_url)
     scenario_file = out_dir / "scenario.yaml"
     scenario_file.write_text(dump_scenario(scenario))
     duration = float(scenario.sim.duration_s)

@@ -240,3 +240,30 @@ def test_the_coordinate_summary_folds_numbered_runs():
     assert scan == [f"{name}_000 ... {name}_681 (682)" for name in ("waist_0", "waist_1", "legs_0", "legs_1")] + \
         ["scan_x_m", "scan_y_m", "scan_theta_rad", "scan_time_s"]
     assert coordinate_summary(CHANNELS["PBDR_COMMAND"][1]) == list(CHANNELS["PBDR_COMMAND"][1])
+
+
+def test_pbdr_hil_refuses_a_link_that_is_already_in_use():
+    import threading
+    import time
+
+    from analysis.hil_run import check_link_is_free
+    from analysis.run_folder import RunFolderError
+
+    url = "udpm://239.255.76.67:7672?ttl=0"
+    check_link_is_free(url, listen_s=0.1)  # nothing there
+    lcm = lcm_interface(url)
+    stop = threading.Event()
+
+    def chatter():
+        while not stop.is_set():
+            lcm.Publish("PBDR_COMMAND", encode("PBDR_COMMAND", np.zeros(5), 0.0).encode())
+            time.sleep(0.01)
+
+    thread = threading.Thread(target=chatter)
+    thread.start()
+    try:
+        with pytest.raises(RunFolderError, match="PBDR_COMMAND is already in use"):
+            check_link_is_free(url, listen_s=0.3)
+    finally:
+        stop.set()
+        thread.join()
