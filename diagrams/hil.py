@@ -350,7 +350,8 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     advanced to t plus the controller's offset after the sample: the estimator, the MPC and
     the command's publication (hil.publish_delay_s after the controller) run at once, in the
     time of the sample they answer. The simulator keeps
-    `set_target_realtime_rate(1.0)`: the follower never runs ahead of the wall clock. No
+    `set_target_realtime_rate(1.0)`, its pacing clock started hil.follower_pacing_lead_s
+    before the world's: the follower never runs ahead of the wall clock by more than that. No
     sample for a second beyond the run's end (the world is gone) ends the run.
 
     Args:
@@ -387,8 +388,13 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     side.diagram.SetRandomContext(context, RandomGenerator(seed))
     simulator.set_target_realtime_rate(1.0)
     simulator.Initialize()
+    # The pacing's clock starts hil.follower_pacing_lead_s before the world's: the samples
+    # are the follower's clock, and pacing them again by this process's own start (which
+    # wakes up to a few ms after start_at) would hold each answer back by that much (2.3 ms
+    # measured); the pacing still keeps the follower from running ahead of the wall clock
+    # by more than the lead (a base whose stamps jump ahead is waited for, not raced).
     if start_at is not None:
-        time.sleep(max(0.0, start_at - time.time()))
+        time.sleep(max(0.0, start_at - config.hil.follower_pacing_lead_s - time.time()))
     simulator.ResetStatistics()
     wall_start = time.time()
     gc.collect()

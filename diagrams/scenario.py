@@ -128,6 +128,9 @@ class HilConfig:
     # estimator.offset_s and controller.offset_s) only order them on that clock.
     estimator_offset_s: float = 0.000001
     controller_offset_s: float = 0.000002
+    # The follower's real-time pacing starts this long before the world's clock, so that it
+    # never holds back the answer to a sample that has arrived (diagrams/hil.py).
+    follower_pacing_lead_s: float = 0.02
     # The follower waits at most this long after a sample for the base state of the same
     # period (both are published at once; a real base may send its state at other times).
     base_state_wait_s: float = 0.0005
@@ -336,7 +339,7 @@ def _validate_hil(hil: HilConfig) -> None:
     if not (isinstance(hil.lcm_url, str) and "://" in hil.lcm_url):
         raise ScenarioError(f"hil.lcm_url must be an LCM URL such as udpm://239.255.76.67:7667?ttl=0, got {hil.lcm_url!r}")
     for key in ("publish_delay_s", "sample_offset_s", "estimator_offset_s", "controller_offset_s",
-                "base_state_wait_s", "actuation_delay_s", "start_delay_s"):
+                "base_state_wait_s", "actuation_delay_s", "start_delay_s", "follower_pacing_lead_s"):
         value = getattr(hil, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ScenarioError(f"hil.{key} must be non-negative, got {value!r}")
