@@ -93,4 +93,6 @@ def controller_params(config: ScenarioConfig) -> ControllerParams:
                             weight_scale=float(c.weight_scale), weight_decay=float(c.weight_decay),
                             accel_cost=float(c.accel_cost), solver=c.solver,
                             velocity_state=c.velocity_state, offset_s=float(c.offset_s),
+                            profile=c.profile, bandwidth_rad_s=float(c.robust_bandwidth_rad_s),
+                            braking_fraction=float(c.robust_braking_fraction),
                             control_start_s=float(config.sim.control_start_s), faults=faults)

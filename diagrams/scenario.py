@@ -89,6 +89,14 @@ class ControllerConfig:
     # loops are sent) or the base's measured velocity ("measured").
     velocity_state: str = "command"
     offset_s: float = 0.002  # event offset after the sensor's sample: sensor-to-command latency
+    # paper: Sect. IV-V as printed; robust: not the paper's (docs/CONTROL.md): even weights
+    # weight_scale, Riccati terminal cost, input weight from robust_bandwidth_rad_s, braking
+    # constraint at robust_braking_fraction of a_max.
+    profile: str = "paper"
+    # pi / (4 * 0.1 s): 45 deg phase margin against an unknown 100 ms delay (docs/CONTROL.md)
+    robust_bandwidth_rad_s: float = 7.85
+    # the linear law's deceleration where it meets the braking curve, 2 a_b, is a_max
+    robust_braking_fraction: float = 0.5
 
 
 @dataclasses.dataclass
@@ -193,6 +201,7 @@ _KINDS = {
     "controller.solver": ("osqp", "osqp_persistent", "clarabel"),
     "estimator.predictor": ("paper", "phase_aware"),
     "controller.velocity_state": ("command", "measured"),
+    "controller.profile": ("paper", "robust"),
     "estimator.velocity_method": ("filtered", "polyfit", "kalman"),
     "leader.kind": ("synthetic", "recorded"),
 }
@@ -222,6 +231,8 @@ def _positive(config: ScenarioConfig):
     yield "controller.dt", c.controller.dt
     yield "controller.weight_scale", c.controller.weight_scale
     yield "controller.weight_decay", c.controller.weight_decay
+    yield "controller.robust_bandwidth_rad_s", c.controller.robust_bandwidth_rad_s
+    yield "controller.robust_braking_fraction", c.controller.robust_braking_fraction
     for name in ("v_max", "a_max", "j_max"):
         for i, v in enumerate(getattr(c.controller, name)):
             yield f"controller.{name}[{i}]", v

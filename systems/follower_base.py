@@ -15,7 +15,7 @@ from typing import Tuple
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from systems.mpc_qp import CommandBounds, KinematicBounds
+from systems.mpc_qp import PROFILES, CommandBounds, KinematicBounds
 from systems.omnibase import ACCELERATION_COMMAND
 
 # Discrete state of the follower controllers: three groups, the first two read out directly
@@ -79,12 +79,20 @@ class ControllerParams:
     # 4e-5 / 2.3e-3 at 10^4 (BENCHMARKS.md).
     cost_scale: float = 1000.0
     faults: Tuple[FaultWindow, ...] = ()
+    # profile: "paper" (Sect. IV-V) or "robust" (docs/CONTROL.md: even weights, Riccati
+    # terminal cost, input weight from bandwidth_rad_s [rad/s], braking constraint at
+    # braking_fraction of a_max).
+    profile: str = "paper"
+    bandwidth_rad_s: float = 7.85
+    braking_fraction: float = 0.5
 
     def __post_init__(self):
         if self.kind not in CONTROLLER_KINDS:
             raise ValueError(f"unknown controller kind {self.kind!r}")
         if self.velocity_state not in VELOCITY_STATES:
             raise ValueError(f"velocity_state must be command or measured, got {self.velocity_state!r}")
+        if self.profile not in PROFILES:
+            raise ValueError(f"unknown controller profile {self.profile!r}")
         if not self.cost_scale > 0.0:
             raise ValueError(f"cost_scale must be > 0, got {self.cost_scale!r}")
         for fault in self.faults:

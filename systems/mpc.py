@@ -45,7 +45,8 @@ def build_qp(params: ControllerParams) -> MpcQp:
     """The `MpcQp` of a controller's params (its command kind, horizon, bounds, weights)."""
     return MpcQp(command_kind_of_controller(params.kind), params.N, params.dt, params.bounds,
                  weight_scale=params.weight_scale, accel_cost=params.accel_cost,
-                 weight_decay=params.weight_decay)
+                 weight_decay=params.weight_decay, profile=params.profile,
+                 bandwidth_rad_s=params.bandwidth_rad_s, braking_fraction=params.braking_fraction)
 
 
 def hessian_scale(qp: MpcQp, cost_scale: float) -> float:
@@ -138,6 +139,7 @@ class FollowerMpc(FollowerBase):
         super().__init__(params, "FollowerMpc", qp.command_kind, qp, extra_state_size=3 * N + 1)
         self._held = params.kind.endswith("_held")
         self._qp = qp
+        self._robust = qp.robust is not None
         n = 3 * N
         self._cost_scale = hessian_scale(qp, params.cost_scale)
         self._prog = MathematicalProgram()
@@ -277,6 +279,8 @@ class FollowerMpc(FollowerBase):
             velocity = np.where(np.isfinite(velocity), velocity, 0.0)
             return self._brake(velocity, u1, u2, plan)
         self._products()
+        if self._robust:
+            self._brake_rows(velocity, u1, u2)
         result = self._backend.solve(self._h, self._lo, self._up)
         ubar = result.x
         if not result.solved or not math.isfinite(float(ubar.sum())):
@@ -298,6 +302,15 @@ class FollowerMpc(FollowerBase):
             plan[:-1] = ubar
             plan[-1] = 1.0
         return u0, 0, result.iterations, outside > BOUND_TOLERANCE
+
+    def _brake_rows(self, velocity, u1, u2):
+        """The robust profile's braking constraint on the velocity rows (`MpcQp.braking_limits`),
+        intersected with their (backed-off) bounds, in the loaded buffers."""
+        n = 3 * self._N
+        lower, upper = self._qp.braking_limits(self._target, self._s[:3], velocity, u1, u2)
+        lo, up = self._lo[:n], self._up[:n]
+        np.maximum(lo, np.minimum(lower, up), out=lo)
+        np.minimum(up, np.maximum(upper, lo), out=up)
 
     def loaded_first_interval(self):
         """(lower, upper) of u_k under the true bounds for the inputs last loaded (`step`,

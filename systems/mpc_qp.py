@@ -345,6 +345,209 @@ def braking_acceleration(v, a, dt: float, a_max, j_max=None, iterations: int = 6
     return sign * out
 
 
+
+# -- the robust profile (not the paper's; docs/CONTROL.md) ----------------------------
+
+PROFILES = ("paper", "robust")
+
+
+def tracking_error_model(command_kind: str, dt: float):
+    """(A_e, B_e) of one axis of the tracking-error dynamics, error e = robot - target.
+
+    Velocity level: e_{k+1} = e_k + dt w_k, w = u - v_h (the command relative to the
+    target's velocity). Acceleration level: x = (e, e_v), e_v = v_r - v_h,
+    x_{k+1} = [[1, dt], [0, 1]] x_k + [dt^2/2, dt] w_k, w = u - a_h. Both are the paper's
+    models (9) and (19) written relative to the target.
+    """
+    if command_kind == VELOCITY_COMMAND:
+        return np.array([[1.0]]), np.array([[dt]])
+    if command_kind == ACCELERATION_COMMAND:
+        return np.array([[1.0, dt], [0.0, 1.0]]), np.array([[0.5 * dt * dt], [dt]])
+    raise ValueError(command_kind)
+
+
+def robust_input_weight(command_kind: str, q: float, bandwidth_rad_s: float) -> float:
+    """R of the robust profile's stage cost q e^2 + R w^2 (per axis) from the closed-loop
+    bandwidth omega: the continuous-time LQR of the integrator (velocity level) has the gain
+    sqrt(q / R) = omega, that of the double integrator (acceleration level) the natural
+    frequency (q / R)^(1/4) = omega (damping 1/sqrt(2)); the discrete gain follows from
+    `riccati_terminal_cost`."""
+    order = 1 if command_kind == VELOCITY_COMMAND else 2
+    return float(q) / float(bandwidth_rad_s) ** (2 * order)
+
+
+def riccati_terminal_cost(command_kind: str, dt: float, q: float, r: float,
+                          tol: float = 1e-13, max_iter: int = 200000):
+    """(P, K): the stabilizing solution of the discrete algebraic Riccati equation of one
+    axis of the tracking-error dynamics (`tracking_error_model`) with the stage cost
+    x^T Q x + R w^2, Q = q on the position error only, and the LQR gain (w = -K x).
+
+    Found by iterating the Riccati recursion P <- Q + A^T P A - A^T P B (R + B^T P B)^-1
+    B^T P A from P = Q to convergence (tests check it against scipy's
+    solve_discrete_are and a long-horizon QP). With R = 0 at the velocity level P = Q: the
+    paper's unweighted-input cost is its own infinite-horizon cost (deadbeat).
+    """
+    A, B = tracking_error_model(command_kind, dt)
+    n = A.shape[0]
+    Q = np.zeros((n, n))
+    Q[0, 0] = float(q)
+    P = Q.copy()
+    for _ in range(max_iter):
+        S = float(r) + (B.T @ P @ B).item()
+        K = (B.T @ P @ A) / S
+        P_next = Q + A.T @ P @ A - A.T @ P @ B @ K
+        P_next = 0.5 * (P_next + P_next.T)
+        if np.max(np.abs(P_next - P)) <= tol * max(1.0, np.max(np.abs(P_next))):
+            P = P_next
+            break
+        P = P_next
+    K = (B.T @ P @ A) / (float(r) + (B.T @ P @ B).item())
+    return P, K
+
+
+def feedforward_matrix(command_kind: str, N: int, dt: float) -> np.ndarray:
+    """F (N x N, one axis): the target's velocity (velocity level) or acceleration
+    (acceleration level) over each horizon period from the predicted targets t_1..t_N,
+    ff_i = (F t)_i for the command u_{k+i}, i = 0..N-1.
+
+    Velocity: ff_i = (t_{i+1} - t_i) / dt for i >= 1, ff_0 = ff_1 (t_0 is not an input).
+    Acceleration: the second difference (t_{i+1} - 2 t_i + t_{i-1}) / dt^2 where it exists
+    (1 <= i <= N-2 in 0-based target indices), the ends repeated. N = 1: zero.
+    """
+    F = np.zeros((N, N))
+    if N < 2:
+        return F
+    if command_kind == VELOCITY_COMMAND:
+        for i in range(N):
+            a = max(i - 1, 0)  # 0-based index of t_i (t_{i}) with t_{i+1} = index i
+            a = min(a, N - 2)
+            F[i, a] -= 1.0 / dt
+            F[i, a + 1] += 1.0 / dt
+        return F
+    if N < 3:
+        return F
+    for i in range(N):
+        c = min(max(i - 1, 1), N - 2)  # centre of the second difference (0-based target index)
+        F[i, c - 1] += 1.0 / dt**2
+        F[i, c] -= 2.0 / dt**2
+        F[i, c + 1] += 1.0 / dt**2
+    return F
+
+
+@dataclasses.dataclass
+class RobustCost:
+    """The robust profile's cost J = 1/2 y^T M y over the outputs
+    y = G ubar + T pbar_h + S_p p_r + S_v v_r (all axes, ubar's layout):
+
+        y = (e_1..e_N, [e_v,N], w_0..w_{N-1}),  e_i = p_{k+i} - p_h,i,  w_i = u_{k+i} - ff_i,
+        M = blockdiag(q .. q, P (terminal, e_N [and e_v,N]), R .. R),
+
+    i.e. sum_{i<N} q |e_i|^2 + x_N^T P x_N + sum_i R |w_i|^2, the finite-horizon LQR cost of
+    the tracking error with the Riccati terminal cost. Unconstrained and with a target of
+    constant velocity (acceleration), its first command is the LQR's.
+    """
+
+    G: np.ndarray
+    M: np.ndarray
+    T: np.ndarray
+    S_p: np.ndarray
+    S_v: np.ndarray
+    P: np.ndarray       # terminal cost of one axis
+    K: np.ndarray       # LQR gain of one axis (w = -K x)
+    R: float
+    q: float
+
+    @staticmethod
+    def of(command_kind: str, N: int, dt: float, q: float, bandwidth_rad_s: float) -> "RobustCost":
+        R = robust_input_weight(command_kind, q, bandwidth_rad_s)
+        P, K = riccati_terminal_cost(command_kind, dt, q, R)
+        C1 = prediction_matrix(command_kind, N, dt)[::3, ::3]
+        I = np.eye(N)
+        F = feedforward_matrix(command_kind, N, dt)
+        rows_G, rows_T, rows_p, rows_v = [C1], [-I], [np.ones((N, 1))], []
+        acc = command_kind == ACCELERATION_COMMAND
+        rows_v.append(dt * np.arange(1, N + 1, dtype=float)[:, None] if acc else np.zeros((N, 1)))
+        if acc:
+            back = np.zeros((1, N))
+            back[0, N - 1] = 1.0 / dt
+            if N >= 2:
+                back[0, N - 2] = -1.0 / dt
+            rows_G.append(dt * np.ones((1, N)))
+            rows_T.append(-back)
+            rows_p.append(np.zeros((1, 1)))
+            rows_v.append(np.ones((1, 1)))
+        rows_G.append(I)
+        rows_T.append(-F)
+        rows_p.append(np.zeros((N, 1)))
+        rows_v.append(np.zeros((N, 1)))
+        G1, T1 = np.vstack(rows_G), np.vstack(rows_T)
+        Sp1, Sv1 = np.vstack(rows_p), np.vstack(rows_v)
+        m = N + (1 if acc else 0)
+        M1 = np.zeros((m + N, m + N))
+        M1[np.arange(N), np.arange(N)] = q
+        k = P.shape[0]
+        M1[N - 1:N - 1 + k, N - 1:N - 1 + k] = P
+        M1[np.arange(m, m + N), np.arange(m, m + N)] = R
+        I3 = np.eye(3)
+        return RobustCost(G=np.kron(G1, I3), M=np.kron(M1, I3), T=np.kron(T1, I3),
+                          S_p=np.kron(Sp1, I3), S_v=np.kron(Sv1, I3), P=P, K=K, R=R, q=float(q))
+
+    def hessian(self) -> np.ndarray:
+        return self.G.T @ self.M @ self.G
+
+    def offset(self, p_h_bar, p_r, v_r) -> np.ndarray:
+        """y at ubar = 0."""
+        return self.T @ p_h_bar + self.S_p @ p_r + self.S_v @ v_r
+
+
+def braking_velocity_limits(command_kind: str, N: int, dt: float, bounds: KinematicBounds,
+                            distance, target_velocity, v_r=None, u_prev1=None, u_prev2=None,
+                            fraction: float = 0.5):
+    """(lower, upper), each (N, 3): the braking constraint on the robot's velocity over the
+    horizon (velocity level: u_{k+i}; acceleration level: v_{k+i+1}, the quantity of the
+    rows (25)), per axis.
+
+    Towards the target, the velocity relative to the target's may not exceed
+    sqrt(2 a_b |d|), a_b = fraction * a_max, d = target - robot now (signed): from there the
+    robot can still stop relative to the target at a_b (the rest of a_max is left to the
+    target's own acceleration and to the linear law near the target, whose deceleration at
+    the crossing of the two, 2 a_b, is a_max for fraction 1/2). Away from the target it is
+    only bounded by v_max. So that the constraint never makes the QP infeasible, each limit
+    is widened to the fastest braking the rate bounds allow from the last commands (the
+    velocity sequence of maximal deceleration at the jerk bound), which obeys every row.
+    """
+    b = bounds
+    d = np.asarray(distance, float)
+    vh = np.asarray(target_velocity, float).reshape(N, 3)
+    a_b = float(fraction) * b.a_max
+    reach = np.sqrt(2.0 * a_b * np.abs(d))
+    up_curve = np.where(d > 0.0, vh + reach, np.inf)
+    lo_curve = np.where(d < 0.0, vh - reach, -np.inf)
+    u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
+    u2 = np.zeros(3) if u_prev2 is None else np.asarray(u_prev2, float)
+    jerk_step = b.j_max * dt if b.use_jerk else np.full(3, np.inf)
+    # Fastest feasible braking, downwards (floor of the upper limit) and upwards.
+    if command_kind == VELOCITY_COMMAND:
+        w_dn, w_up = u1.copy(), u1.copy()
+        a_dn = a_up = (u1 - u2) / dt
+    else:
+        v = np.zeros(3) if v_r is None else np.asarray(v_r, float)
+        w_dn, w_up = v.copy(), v.copy()
+        a_dn = a_up = u1
+    floor_up = np.zeros((N, 3))
+    ceil_lo = np.zeros((N, 3))
+    for i in range(N):
+        a_dn = np.maximum(a_dn - jerk_step, -b.a_max)
+        a_up = np.minimum(a_up + jerk_step, b.a_max)
+        w_dn = w_dn + a_dn * dt
+        w_up = w_up + a_up * dt
+        floor_up[i], ceil_lo[i] = w_dn, w_up
+    margin = 1e-4 * b.v_max
+    upper = np.maximum(up_curve, floor_up + margin)
+    lower = np.minimum(lo_curve, ceil_lo - margin)
+    return lower, upper
+
+
 class MpcQp(CommandBounds):
     """The QP of one command kind: constant matrices, and the state-dependent vectors; the
     bounds on u_k alone and their projections are `CommandBounds`'.
@@ -362,14 +565,28 @@ class MpcQp(CommandBounds):
 
     def __init__(self, command_kind: str, N: int, dt: float, bounds: KinematicBounds,
                  weights=None, weight_scale: float = 20.0, accel_cost: float = 0.0,
-                 weight_decay: float = 2.0):
+                 weight_decay: float = 2.0, profile: str = "paper",
+                 bandwidth_rad_s: float = 7.85, braking_fraction: float = 0.5):
         super().__init__(command_kind, dt, bounds)
+        if profile not in PROFILES:
+            raise ValueError(f"unknown controller profile {profile!r}")
         self.N = int(N)
         self.accel_cost = float(accel_cost)
-        self.W = (default_weights(self.N, weight_scale, weight_decay) if weights is None
-                  else np.asarray(weights, float))
+        self.profile = profile
+        self.braking_fraction = float(braking_fraction)
         self.C = prediction_matrix(command_kind, self.N, self.dt)
-        self.W_tilde = self.C.T @ self.W @ self.C
+        # The robust profile (docs/CONTROL.md): the finite-horizon LQR cost of the tracking
+        # error (even weights q = weight_scale, the Riccati terminal cost, an input weight
+        # from the bandwidth), and the braking constraint (`braking_velocity_limits`).
+        self.robust = (RobustCost.of(command_kind, self.N, self.dt, weight_scale, bandwidth_rad_s)
+                       if profile == "robust" else None)
+        if self.robust is not None:
+            self.W = np.diag(np.repeat(np.full(self.N, float(weight_scale)), 3))
+            self.W_tilde = self.robust.hessian()
+        else:
+            self.W = (default_weights(self.N, weight_scale, weight_decay) if weights is None
+                      else np.asarray(weights, float))
+            self.W_tilde = self.C.T @ self.W @ self.C
         self.hessian = self.W_tilde.copy()
         n = 3 * self.N
         I = np.eye(n)
@@ -399,9 +616,17 @@ class MpcQp(CommandBounds):
 
     def cost(self, p_h_bar, p_r, v_r=None, u_prev1=None):
         """(hessian, h, c): J(ubar) = 1/2 ubar^T hessian ubar + h^T ubar + c."""
-        r = self.residual(p_h_bar, p_r, v_r)
-        h = -self.C.T @ self.W @ r
-        c = 0.5 * r @ self.W @ r
+        if self.robust is not None:
+            rc = self.robust
+            y0 = rc.offset(np.asarray(p_h_bar, float).reshape(-1), np.asarray(p_r, float),
+                           np.zeros(3) if v_r is None else np.asarray(v_r, float))
+            My0 = rc.M @ y0
+            h = rc.G.T @ My0
+            c = 0.5 * y0 @ My0
+        else:
+            r = self.residual(p_h_bar, p_r, v_r)
+            h = -self.C.T @ self.W @ r
+            c = 0.5 * r @ self.W @ r
         if self.accel_cost > 0 and self.command_kind == VELOCITY_COMMAND:
             u1 = np.zeros(3) if u_prev1 is None else np.asarray(u_prev1, float)
             d0 = np.zeros(3 * self.N)
@@ -410,6 +635,23 @@ class MpcQp(CommandBounds):
             h = h - 2.0 * k * difference_matrix(self.N).T @ d0
             c = c + k * u1 @ u1
         return self.hessian, h, c
+
+    def braking_limits(self, p_h_bar, p_r, v_r=None, u_prev1=None, u_prev2=None):
+        """(lower, upper) (3N,) of the velocity rows (the first 3N rows of A: u_{k+i} at the
+        velocity level, v_{k+i+1} - v_k at the acceleration level) under the robust
+        profile's braking constraint (`braking_velocity_limits`); the rows' own bounds
+        (`constraint_bounds`) still apply on top."""
+        t = np.asarray(p_h_bar, float).reshape(self.N, 3)
+        p = np.asarray(p_r, float)
+        F = feedforward_matrix(VELOCITY_COMMAND, self.N, self.dt)
+        vh = F @ t
+        lower, upper = braking_velocity_limits(self.command_kind, self.N, self.dt, self.bounds,
+                                               t[0] - p, vh, v_r, u_prev1, u_prev2,
+                                               self.braking_fraction)
+        if self.command_kind == ACCELERATION_COMMAND:
+            v = np.zeros(3) if v_r is None else np.asarray(v_r, float)
+            lower, upper = lower - v, upper - v
+        return lower.reshape(-1), upper.reshape(-1)
 
     def predicted_poses(self, ubar, p_r, v_r=None) -> np.ndarray:
         """pbar_r (3N,) of (11)/(21) for a command sequence."""

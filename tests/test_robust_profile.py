@@ -1,0 +1,207 @@
+"""The robust controller profile (docs/CONTROL.md) against independent math: the Riccati
+terminal cost against scipy's DARE and a long-horizon least-squares problem, the MPC's
+explicit linear gain against the LQR gain, the cost against a loop-built rollout, and the
+braking constraint against the bounds the QP promises (never infeasible from a state
+inside the bounds)."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from diagrams import params
+from diagrams.scenario import ScenarioConfig
+from systems.mpc import FollowerMpc
+from systems.mpc_qp import (KinematicBounds, MpcQp, riccati_terminal_cost, robust_input_weight,
+                            tracking_error_model)
+from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND
+
+DT, N = 0.01, 10
+BOUNDS = KinematicBounds(np.array([1.5, 1.5, np.pi]), np.array([3.0, 3.0, 2 * np.pi]),
+                         np.array([105.0, 105.0, 140 * np.pi]))
+KINDS = [VELOCITY_COMMAND, ACCELERATION_COMMAND]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("omega", [2.0, 7.85, 30.0])
+def test_terminal_cost_solves_the_dare(kind, omega):
+    q = 20.0
+    r = robust_input_weight(kind, q, omega)
+    P, K = riccati_terminal_cost(kind, DT, q, r)
+    A, B = tracking_error_model(kind, DT)
+    Q = np.zeros_like(A)
+    Q[0, 0] = q
+    P_ref = scipy.linalg.solve_discrete_are(A, B, Q, np.array([[r]]))
+    np.testing.assert_allclose(P, P_ref, rtol=1e-8)
+    K_ref = np.linalg.solve(np.array([[r]]) + B.T @ P_ref @ B, B.T @ P_ref @ A)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-8)
+
+
+def test_velocity_level_closed_form_and_paper_cost_is_its_own_terminal_cost():
+    # Scalar DARE, A = 1, B = dt: the closed-loop pole lam = R / (R + dt^2 P) and
+    # P = R (1 - lam) / (lam dt^2), so q = R (1 - lam)^2 / (lam dt^2) (derived by hand).
+    q, omega = 20.0, 7.85
+    r = robust_input_weight(VELOCITY_COMMAND, q, omega)
+    P, K = riccati_terminal_cost(VELOCITY_COMMAND, DT, q, r)
+    lam = 1.0 - DT * K.item()
+    assert q == pytest.approx(r * (1 - lam) ** 2 / (lam * DT**2), rel=1e-9)
+    # Continuous-time gain sqrt(q / R) = omega, the discrete one close to it at omega dt << 1.
+    assert K.item() == pytest.approx(omega, rel=0.05)
+    # R = 0 (the paper's cost has no input weight): P = Q, i.e. even weights W_j = q are
+    # already the infinite-horizon cost.
+    P0, _ = riccati_terminal_cost(VELOCITY_COMMAND, DT, q, 0.0)
+    assert P0.item() == pytest.approx(q)
+
+
+def long_horizon_first_input(kind, x0, q, r, horizon=3000):
+    """The first input of the unconstrained LQ problem over a long horizon without terminal
+    cost, by least squares on a loop-built rollout (no Riccati involved)."""
+    A, B = tracking_error_model(kind, DT)
+    n = A.shape[0]
+    # x_i = A^i x0 + sum_j A^(i-1-j) B w_j; cost sum_{i>=1} q e_i^2 + sum_j r w_j^2.
+    # Solved backwards in blocks would be Riccati; instead: a dense least-squares problem on
+    # a moderate horizon (the tail is negligible once the loop converges: |lam|^horizon).
+    powers = [np.eye(n)]
+    for _ in range(horizon):
+        powers.append(A @ powers[-1])
+    markov = np.array([(powers[k] @ B)[0, 0] for k in range(horizon)])
+    Phi = np.tril(scipy.linalg.toeplitz(markov))            # e_i = ... + sum_j markov[i-1-j] w_j
+    e_free = np.array([(powers[i] @ x0)[0] for i in range(1, horizon + 1)])
+    # Normal equations of min q |Phi w + e_free|^2 + r |w|^2.
+    w = np.linalg.solve(q * Phi.T @ Phi + r * np.eye(horizon), -q * Phi.T @ e_free)
+    return w[0]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_riccati_gain_equals_long_horizon_lq_problem(kind):
+    q = 20.0
+    omega = 7.85
+    r = robust_input_weight(kind, q, omega)
+    _, K = riccati_terminal_cost(kind, DT, q, r)
+    x0 = np.array([0.2]) if kind == VELOCITY_COMMAND else np.array([0.2, -0.3])
+    horizon = 500 if kind == VELOCITY_COMMAND else 800  # |lam|^horizon < 1e-17
+    w0 = long_horizon_first_input(kind, x0, q, r, horizon)
+    assert w0 == pytest.approx(-(K @ x0).item(), rel=1e-6)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_explicit_linear_gain_of_the_mpc_is_the_lqr_gain(kind):
+    """Unconstrained, the short-horizon MPC with the Riccati terminal cost gives the first
+    command of the infinite-horizon LQR: u_0 = ff - K x, x the tracking error (and its rate),
+    for targets moving at constant velocity."""
+    qp = MpcQp(kind, N, DT, BOUNDS, profile="robust", bandwidth_rad_s=7.85)
+    K = qp.robust.K
+    rng = np.random.default_rng(3)
+    H_inv = np.linalg.inv(qp.hessian)
+    for _ in range(5):
+        p0 = rng.uniform(-1, 1, 3)
+        t0 = rng.uniform(-1, 1, 3)
+        vh = rng.uniform(-1, 1, 3)
+        target = np.concatenate([t0 + vh * DT * i for i in range(1, N + 1)])
+        v = rng.uniform(-1, 1, 3)
+        _, h, _ = qp.cost(target, p0, v, np.zeros(3))
+        u = -H_inv @ h
+        e = p0 - t0  # error at t_k (t0 is the target at t_k)
+        if kind == VELOCITY_COMMAND:
+            expected = vh - K.item() * e
+        else:
+            expected = -(K[0, 0] * e + K[0, 1] * (v - vh))
+        np.testing.assert_allclose(u[:3], expected, rtol=1e-7, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_robust_cost_equals_a_loop_built_rollout(kind):
+    q, omega = 20.0, 7.85
+    qp = MpcQp(kind, N, DT, BOUNDS, weight_scale=q, profile="robust", bandwidth_rad_s=omega)
+    P, R = qp.robust.P, qp.robust.R
+    rng = np.random.default_rng(4)
+    target = rng.uniform(-1, 1, 3 * N)
+    p0, v0 = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)
+    T = target.reshape(N, 3)
+
+    def cost(ubar):
+        U = ubar.reshape(N, 3)
+        p, v, total = p0.copy(), v0.copy(), 0.0
+        for i in range(N):
+            if kind == VELOCITY_COMMAND:
+                j = max(i, 1)
+                ff = (T[j] - T[j - 1]) / DT
+                p = p + U[i] * DT
+            else:
+                c = min(max(i - 1, 1), N - 2)
+                ff = (T[c + 1] - 2 * T[c] + T[c - 1]) / DT**2
+                p = p + v * DT + 0.5 * U[i] * DT**2
+                v = v + U[i] * DT
+            total += R * np.sum((U[i] - ff) ** 2)
+            e = p - T[i]
+            if i < N - 1:
+                total += q * np.sum(e**2)
+            elif kind == VELOCITY_COMMAND:
+                total += P.item() * np.sum(e**2)
+            else:
+                ev = v - (T[N - 1] - T[N - 2]) / DT
+                total += np.sum(P[0, 0] * e**2 + 2 * P[0, 1] * e * ev + P[1, 1] * ev**2)
+        return 0.5 * total
+
+    H, h, c = qp.cost(target, p0, v0, np.zeros(3))
+    for _ in range(4):
+        u = rng.uniform(-2, 2, 3 * N)
+        assert 0.5 * u @ H @ u + h @ u + c == pytest.approx(cost(u), rel=1e-9)
+
+
+def robust_controller(kind):
+    config = ScenarioConfig()
+    config.controller.kind = kind
+    config.controller.profile = "robust"
+    config.controller.solver = "clarabel"
+    return FollowerMpc(params.controller_params(config))
+
+
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
+def test_braking_constraint_never_makes_the_qp_infeasible(kind):
+    """From random states inside the bounds (moving fast at the target, accelerating), the
+    QP with the braking rows is solved and its first command keeps every bound of u_k."""
+    mpc = robust_controller(kind)
+    qp = mpc.qp
+    b = qp.bounds
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        p0 = rng.uniform(-1, 1, 3)
+        target = np.tile(p0 + rng.uniform(-0.3, 0.3, 3), N)
+        if kind == "velocity":
+            u2 = rng.uniform(-1, 1, 3) * b.v_max * 0.95
+            u1 = np.clip(u2 + rng.uniform(-1, 1, 3) * b.a_max * DT, -b.v_max, b.v_max)
+            v0 = u1
+        else:
+            v0 = rng.uniform(-1, 1, 3) * b.v_max * 0.8
+            u1 = rng.uniform(-1, 1, 3) * b.a_max
+            u2 = np.zeros(3)
+        u, status, _, violated = mpc.step(target, p0, v0, u1, u2)
+        assert status == 0 and not violated
+        lo, up = qp.first_command_interval(v0, u1, u2)
+        assert np.all(u >= lo - 1e-9) and np.all(u <= up + 1e-9)
+
+
+@pytest.mark.parametrize("offset_m", [0.4, 1.0])
+def test_robust_velocity_mpc_recovers_from_far_without_overshoot(offset_m):
+    """The velocity-level MPC in a loop with an ideal base (p += u dt; no Drake), a resting
+    target offset_m ahead: it brakes in time (passes the target by at most 2 mm, against
+    the paper profile's limit cycle), is within 1 cm in time, and stays there."""
+    config = ScenarioConfig()
+    config.controller.profile = "robust"
+    mpc = FollowerMpc(params.controller_params(config))
+    qp = mpc.qp
+    target = np.tile([offset_m, 0.0, 0.0], N)
+    p, u1, u2 = np.zeros(3), np.zeros(3), np.zeros(3)
+    errors = []
+    for _ in range(300):
+        u, status, _, violated = mpc.step(target, p, np.zeros(3), u1, u2)
+        lo, up = qp.first_command_interval(None, u1, u2)
+        assert status == 0 and not violated
+        assert np.all(u >= lo - 1e-9) and np.all(u <= up + 1e-9)
+        p = p + u * DT
+        u2, u1 = u1, u
+        assert p[0] <= offset_m + 2e-3
+        errors.append(abs(offset_m - p[0]))
+    errors = np.array(errors)
+    settle = 1.5 if offset_m < 0.5 else 2.5  # issue 14's criteria
+    assert np.all(errors[int(settle / DT):] < 0.01)
