@@ -205,3 +205,31 @@ def test_robust_velocity_mpc_recovers_from_far_without_overshoot(offset_m):
     errors = np.array(errors)
     settle = 1.5 if offset_m < 0.5 else 2.5  # issue 14's criteria
     assert np.all(errors[int(settle / DT):] < 0.01)
+
+
+@pytest.mark.parametrize("kind,scenario", [("velocity", "sim-velocity"), ("acceleration", "sim-acceleration")])
+def test_closed_loop_eigenvalues_of_the_explicit_gain(kind, scenario):
+    """The report's eigenvalues (analysis.control_report, from the QP's explicit linear gain)
+    against closed forms: the paper profile hits the first predicted target exactly
+    (unconstrained C ubar = r), so at the velocity level u = (t_1 - p) / dt, a deadbeat loop
+    (eigenvalues 0), and at the acceleration level p_{k+1} = t_1 forces
+    v_{k+1} = 2 (t_1 - p_k) / dt - v_k: with the target reached, v alternates in sign
+    (an eigenvalue -1, undamped ringing). The robust profile's are those of A - B K from
+    scipy's DARE (and 0 for the unused u_{k-1})."""
+    from analysis.control_report import closed_loop_matrix, params_of
+
+    paper = np.sort_complex(np.linalg.eigvals(closed_loop_matrix(params_of(scenario, "paper"))))
+    expected = [0.0, 0.0] if kind == "velocity" else [-1.0, 0.0, 0.0]
+    np.testing.assert_allclose(paper, expected, atol=1e-6)
+    robust_params = params_of(scenario, "robust")
+    command_kind = VELOCITY_COMMAND if kind == "velocity" else ACCELERATION_COMMAND
+    q = robust_params.weight_scale
+    r = robust_input_weight(command_kind, q, robust_params.bandwidth_rad_s)
+    A, B = tracking_error_model(command_kind, robust_params.dt)
+    Q = np.zeros_like(A)
+    Q[0, 0] = q
+    P = scipy.linalg.solve_discrete_are(A, B, Q, np.array([[r]]))
+    K = np.linalg.solve(np.array([[r]]) + B.T @ P @ B, B.T @ P @ A)
+    lqr = np.linalg.eigvals(A - B @ K)
+    robust = np.linalg.eigvals(closed_loop_matrix(robust_params))
+    np.testing.assert_allclose(np.sort_complex(robust), np.sort_complex(np.append(lqr, 0.0)), atol=1e-7)
