@@ -95,4 +95,6 @@ def controller_params(config: ScenarioConfig) -> ControllerParams:
                             velocity_state=c.velocity_state, offset_s=float(c.offset_s),
                             profile=c.profile, bandwidth_rad_s=float(c.robust_bandwidth_rad_s),
                             braking_fraction=float(c.robust_braking_fraction),
+                            effect_delay_s=(float(config.robot.servo_lag_s) + float(c.command_latency_s)
+                                            if c.compensate_latency else 0.0),
                             control_start_s=float(config.sim.control_start_s), faults=faults)

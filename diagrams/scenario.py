@@ -97,6 +97,10 @@ class ControllerConfig:
     robust_bandwidth_rad_s: float = 7.85
     # the linear law's deceleration where it meets the braking curve, 2 a_b, is a_max
     robust_braking_fraction: float = 0.5
+    # robust: targets and base state predicted to when the command takes effect,
+    # robot.servo_lag_s + command_latency_s later (latency the estimator does not see).
+    compensate_latency: bool = True
+    command_latency_s: float = 0.0
 
 
 @dataclasses.dataclass
@@ -295,6 +299,7 @@ def validate(config: ScenarioConfig) -> None:
         ("robot.servo_lag_s", config.robot.servo_lag_s),
         ("sim.control_start_s", config.sim.control_start_s),
         ("controller.accel_cost", config.controller.accel_cost),
+        ("controller.command_latency_s", config.controller.command_latency_s),
         ("leader.double_support_fraction", config.leader.double_support_fraction),
     ):
         if not (math.isfinite(value) and value >= 0):

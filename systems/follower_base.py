@@ -85,6 +85,9 @@ class ControllerParams:
     profile: str = "paper"
     bandwidth_rad_s: float = 7.85
     braking_fraction: float = 0.5
+    # Robust profile: targets and pose predicted this far ahead, to when the command takes
+    # effect (`mpc_qp.predict_to_effect`): the servo lag plus uncompensated latency [s].
+    effect_delay_s: float = 0.0
 
     def __post_init__(self):
         if self.kind not in CONTROLLER_KINDS:
@@ -218,6 +221,12 @@ class FollowerBase(LeafSystem):
         velocity = (np.asarray(self._velocity.Eval(context), float)
                     if self._velocity.HasValue(context) else np.zeros(3))
         return pose, velocity
+
+    def measured_velocity(self, context) -> np.ndarray:
+        """The base's measured velocity (`robot_velocity`; zeros if unconnected)."""
+        if self._velocity.HasValue(context):
+            return np.asarray(self._velocity.Eval(context), float)
+        return np.zeros(3)
 
     def fallback(self, velocity, u1, u2, started):
         """The brake command (`CommandBounds.brake_command`) as a `compute` answer."""

@@ -20,7 +20,7 @@ from pydrake.solvers import MathematicalProgram
 from systems.faults import active
 from systems.follower_base import ControllerParams, FollowerBase
 from systems.lipm import wrap_angle
-from systems.mpc_qp import AffineUpdate, MpcQp
+from systems.mpc_qp import AffineUpdate, MpcQp, predict_to_effect
 from systems.omnibase import command_kind_of_controller
 from systems.qp_backends import FailingBackend, ProgramVectors, QpBackend, backend_for
 
@@ -140,6 +140,7 @@ class FollowerMpc(FollowerBase):
         self._held = params.kind.endswith("_held")
         self._qp = qp
         self._robust = qp.robust is not None
+        self._effect_delay_s = float(params.effect_delay_s) if self._robust else 0.0
         n = 3 * N
         self._cost_scale = hessian_scale(qp, params.cost_scale)
         self._prog = MathematicalProgram()
@@ -249,6 +250,9 @@ class FollowerMpc(FollowerBase):
             target = np.asarray(self._predicted.Eval(context), float)
         if self._nan_target is not None:
             target = self._nan_target(target, self._now)
+        if self._effect_delay_s > 0.0:
+            target, pose = predict_to_effect(target, pose, self.measured_velocity(context),
+                                             self._effect_delay_s, self._dt)
         if self.input_trace is not None:
             self.input_trace.append((target.copy(), pose.copy(), velocity.copy(), u1.copy(), u2.copy()))
         u, status, iterations, violated = self.step(target, pose, velocity, u1, u2, plan=extra)

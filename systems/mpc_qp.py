@@ -434,6 +434,33 @@ def feedforward_matrix(command_kind: str, N: int, dt: float) -> np.ndarray:
     return F
 
 
+def predict_to_effect(p_h_bar, pose, velocity, delay_s: float, dt: float):
+    """(targets, pose) predicted to the time a command takes effect, `delay_s` after the
+    controller's event (the servo lag and any latency the estimator has not compensated).
+
+    The horizon's targets t_i (at t_k + i dt) become t(t_k + i dt + delay_s), linearly
+    interpolated between the predicted samples and extrapolated past t_N with the last
+    difference; the pose becomes pose + velocity * delay_s (velocity: the base's measured
+    one). With a first-order servo lag tau the base's position lags the commanded motion by
+    about tau (velocity * tau when tracking at constant velocity): aiming tau ahead from
+    where the base will be by then removes that lag from the tracking error.
+    """
+    t = np.asarray(p_h_bar, float).reshape(-1, 3)
+    n = t.shape[0]
+    delay = float(delay_s)
+    if delay <= 0.0:
+        return t.reshape(-1).copy(), np.asarray(pose, float).copy()
+    times = np.arange(1, n + 1, dtype=float) * dt
+    query = times + delay
+    last = (t[-1] - t[-2]) / dt if n >= 2 else np.zeros(3)
+    out = np.empty_like(t)
+    for axis in range(3):
+        inside = np.interp(query, times, t[:, axis])
+        beyond = t[-1, axis] + last[axis] * (query - times[-1])
+        out[:, axis] = np.where(query > times[-1], beyond, inside)
+    return out.reshape(-1), np.asarray(pose, float) + np.asarray(velocity, float) * delay
+
+
 @dataclasses.dataclass
 class RobustCost:
     """The robust profile's cost J = 1/2 y^T M y over the outputs

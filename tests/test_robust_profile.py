@@ -233,3 +233,17 @@ def test_closed_loop_eigenvalues_of_the_explicit_gain(kind, scenario):
     lqr = np.linalg.eigvals(A - B @ K)
     robust = np.linalg.eigvals(closed_loop_matrix(robust_params))
     np.testing.assert_allclose(np.sort_complex(robust), np.sort_complex(np.append(lqr, 0.0)), atol=1e-7)
+
+
+def test_predict_to_effect_shifts_a_constant_velocity_motion_exactly():
+    from systems.mpc_qp import predict_to_effect
+
+    v = np.array([0.5, -0.2, 0.3])
+    t0 = np.array([1.0, 2.0, 0.1])
+    target = np.concatenate([t0 + v * DT * i for i in range(1, N + 1)])
+    pose, velocity = np.array([0.9, 2.1, 0.0]), np.array([0.4, -0.1, 0.2])
+    for delay in (0.004, 0.01, 0.04):
+        shifted, p = predict_to_effect(target, pose, velocity, delay, DT)
+        expected = np.concatenate([t0 + v * (DT * i + delay) for i in range(1, N + 1)])
+        np.testing.assert_allclose(shifted, expected, atol=1e-12)
+        np.testing.assert_allclose(p, pose + velocity * delay)
