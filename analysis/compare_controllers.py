@@ -94,8 +94,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 11])
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--json", default=None, help="also write the rows as JSON here")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                        help="scenario override for every run (e.g. controller.profile=robust)")
     args = parser.parse_args(argv)
-    results = run_rows(args.scenario, args.seeds, args.duration)
+    results = run_rows(args.scenario, args.seeds, args.duration, extra=args.overrides)
     print(markdown_table(results))
     if args.json:
         with open(args.json, "w") as f:

@@ -206,7 +206,7 @@ def phase_plane_figure(path: Path, e0=0.4):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6.2))
     for ax, (kind, scenario) in zip(axes, LEVELS):
         robust = params_of(scenario, "robust")
         a_b = robust.braking_fraction * robust.bounds.a_max[0]
@@ -219,14 +219,16 @@ def phase_plane_figure(path: Path, e0=0.4):
         ax.plot(100 * s, -np.sqrt(2 * a_b * s), "k--", linewidth=0.9,
                 label=f"braking curve v = -sqrt(2 a_b e), a_b = {a_b:.1f} m/s^2 (robust's limit)")
         ax.plot(100 * s, -np.sqrt(2 * robust.bounds.a_max[0] * s), ":", color="0.4", linewidth=0.9,
-                label="v = -sqrt(2 a_max e): no stop before the target below it")
+                label="v = -sqrt(2 a_max e): faster than this, even full braking passes the target")
         ax.axvspan(-1, 1, color="0.9", label="|error| < 1 cm")
         ax.axhline(-robust.bounds.v_max[0], color="0.6", linewidth=0.8, label="-v_max")
         ax.set_xlabel("error x_robot - x_target [cm]")
         ax.set_ylabel("robot velocity (velocity level: the command) [m/s]")
         ax.set_title(f"{kind} level, resting target, ideal base (circle: start)")
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1)
         ax.grid(alpha=0.3)
+    fig.suptitle("Why the paper profile limit-cycles: it reaches the target too fast to stop (red orbits); "
+                 "the robust one brakes along the curve (blue)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -31,11 +31,11 @@ def take_files(data_dir: Path, take: str):
     return (data_dir / f"salsa_leader_cmu60_{take}_100hz.csv", data_dir / f"salsa_follower_cmu61_{take}_100hz.csv")
 
 
-def run_take(data_dir: Path, take: str, scenario: str) -> dict:
-    """One recorded-world run and its row's numbers."""
+def run_take(data_dir: Path, take: str, scenario: str, overrides=()) -> dict:
+    """One recorded-world run and its row's numbers (`overrides`: extra --set values)."""
     leader_csv, follower_csv = take_files(data_dir, take)
     config = load_scenario(scenario, ["leader.kind=recorded", f"leader.trajectory='{leader_csv}'",
-                                      "sim.duration_s=600"])
+                                      "sim.duration_s=600", *overrides])
     log, metrics, _ = simulate(scenario=config)
     finite = all(np.all(np.isfinite(v)) for k, v in log.items() if k != "t")
     distance = follower_distance(log, read_trajectory_csv(follower_csv))
@@ -63,12 +63,14 @@ def main(argv=None) -> int:
     parser.add_argument("--takes", nargs="+", default=list(TAKES), help="CMU takes (04 14 15)")
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), help="shipped scenarios")
     parser.add_argument("--data", type=Path, default=DATA, help="the cmu_salsa folder")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                        help="scenario override for every run (e.g. controller.profile=robust)")
     args = parser.parse_args(argv)
     missing = [p for t in args.takes for p in take_files(args.data, t) if not p.is_file()]
     if missing:
         sys.stderr.write(f"salsa_table: missing {missing[0]} (the shared CMU data)\n")
         return 2
-    rows = [run_take(args.data, take, scenario) for take in args.takes for scenario in args.scenarios]
+    rows = [run_take(args.data, take, scenario, args.overrides) for take in args.takes for scenario in args.scenarios]
     print(markdown(rows))
     return 0
 
