@@ -181,24 +181,31 @@ def test_braking_constraint_never_makes_the_qp_infeasible(kind):
         assert np.all(u >= lo - 1e-9) and np.all(u <= up + 1e-9)
 
 
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
 @pytest.mark.parametrize("offset_m", [0.4, 1.0])
-def test_robust_velocity_mpc_recovers_from_far_without_overshoot(offset_m):
-    """The velocity-level MPC in a loop with an ideal base (p += u dt; no Drake), a resting
-    target offset_m ahead: it brakes in time (passes the target by at most 2 mm, against
-    the paper profile's limit cycle), is within 1 cm in time, and stays there."""
+def test_robust_mpc_recovers_from_far_without_overshoot(kind, offset_m):
+    """The MPC in a loop with an ideal base (p += u dt, or the double integrator; no Drake),
+    a resting target offset_m ahead: it brakes in time (passes the target by at most 2 mm,
+    against the paper profile's limit cycle), is within 1 cm in time, and stays there."""
     config = ScenarioConfig()
+    config.controller.kind = kind
     config.controller.profile = "robust"
     mpc = FollowerMpc(params.controller_params(config))
     qp = mpc.qp
     target = np.tile([offset_m, 0.0, 0.0], N)
-    p, u1, u2 = np.zeros(3), np.zeros(3), np.zeros(3)
+    p, v, u1, u2 = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     errors = []
     for _ in range(300):
-        u, status, _, violated = mpc.step(target, p, np.zeros(3), u1, u2)
-        lo, up = qp.first_command_interval(None, u1, u2)
+        u, status, _, violated = mpc.step(target, p, v, u1, u2)
+        lo, up = qp.first_command_interval(v, u1, u2)
         assert status == 0 and not violated
         assert np.all(u >= lo - 1e-9) and np.all(u <= up + 1e-9)
-        p = p + u * DT
+        if kind == "velocity":
+            p = p + u * DT
+            v = u
+        else:
+            p = p + v * DT + 0.5 * u * DT**2
+            v = v + u * DT
         u2, u1 = u1, u
         assert p[0] <= offset_m + 2e-3
         errors.append(abs(offset_m - p[0]))
