@@ -34,7 +34,6 @@ from diagrams.params import controller_params
 from diagrams.scenario import load_scenario
 from systems.mpc import FollowerMpc
 from systems.mpc_qp import AffineUpdate
-from systems.omnibase import ACCELERATION_COMMAND
 
 PROFILES = ("paper", "robust")
 LEVELS = (("velocity", "sim-velocity"), ("acceleration", "sim-acceleration"))
@@ -50,13 +49,9 @@ def closed_loop_matrix(params) -> np.ndarray:
     """One axis (x) of the unconstrained MPC in closed loop with the ideal base, resting target
     at 0: the state (p, u_{k-1}) at the velocity level, (p, v, u_{k-1}) at the acceleration
     level; the command u_k = first block of -hessian^-1 h, h from `AffineUpdate`."""
-    mpc = FollowerMpc(dataclasses.replace(params, faults=()))
-    qp = mpc.qp
-    maps = AffineUpdate.of(qp)
-    gain = -np.linalg.inv(qp.hessian)[0] @ maps.H_state  # row of u_k,x on s = (p, v, u1, u2)
-    dt = qp.dt
-    g_p, g_v, g_u1 = gain[0], gain[3], gain[6]
-    if qp.command_kind == ACCELERATION_COMMAND:
+    g_p, g_v, g_u1 = explicit_gain(params)
+    dt = params.dt
+    if params.kind.startswith("acceleration"):
         # p+ = p + dt v + dt^2/2 u, v+ = v + dt u, u1+ = u (u = g_p p + g_v v + g_u1 u1).
         k = np.array([g_p, g_v, g_u1])
         A = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
@@ -66,6 +61,51 @@ def closed_loop_matrix(params) -> np.ndarray:
         A = np.array([[1.0, 0.0], [0.0, 0.0]])
         B = np.array([dt, 1.0])
     return A + np.outer(B, k)
+
+
+def explicit_gain(params):
+    """(g_p, g_v, g_u1): one axis of the unconstrained MPC's first command,
+    u_k = g_p (p - target) + g_v v + g_u1 u_{k-1} (resting target)."""
+    mpc = FollowerMpc(dataclasses.replace(params, faults=()))
+    qp = mpc.qp
+    gain = -np.linalg.inv(qp.hessian)[0] @ AffineUpdate.of(qp).H_state
+    return gain[0], gain[3], gain[6]
+
+
+def delay_margin_steps(params, max_steps: int = 100) -> int:
+    """The largest pose-measurement delay (whole periods) with which the unconstrained loop
+    stays stable (spectral radius < 1): u_k = g_p p_{k-d} + g_v v_k + g_u1 u_{k-1}; the
+    acceleration level's v is the controller's own integrated reference (not delayed)."""
+    g_p, g_v, g_u1 = explicit_gain(params)
+    dt = params.dt
+    acc = params.kind.startswith("acceleration")
+    last = 0
+    for d in range(0, max_steps + 1):
+        # state: p_k, p_{k-1}, .., p_{k-d}, v_k, u_{k-1}
+        n = d + 3
+        A = np.zeros((n, n))
+        iv, iu = d + 1, d + 2
+        k = np.zeros(n)
+        k[d] += g_p
+        k[iv] += g_v if acc else 0.0
+        k[iu] += g_u1
+        if acc:
+            A[0, 0], A[0, iv] = 1.0, dt
+            A[0] += 0.5 * dt * dt * k
+            A[iv, iv] = 1.0
+            A[iv] += dt * k
+        else:
+            A[0, 0] = 1.0
+            A[0] += dt * k
+            A[iv] = k
+        for j in range(1, d + 1):
+            A[j, j - 1] = 1.0
+        A[iu] = k
+        if np.abs(np.linalg.eigvals(A)).max() < 1.0 - 1e-9:
+            last = d
+        else:
+            break
+    return last
 
 
 def ideal_loop(params, e0: float, v0: float, duration_s: float = 3.0):
@@ -115,14 +155,19 @@ def recovery_region(params, errors, velocities, within_s=2.0):
 
 
 def eigen_table():
-    lines = ["| level | profile | closed-loop eigenvalues (unconstrained, one axis) | max modulus |",
-             "| --- | --- | --- | ---: |"]
+    lines = ["| level | profile | bandwidth [rad/s] | closed-loop eigenvalues (unconstrained, one axis) | max modulus "
+             "| delay margin (pose measurement) [ms] |",
+             "| --- | --- | ---: | --- | ---: | ---: |"]
     for kind, scenario in LEVELS:
         for profile in PROFILES:
-            eig = np.linalg.eigvals(closed_loop_matrix(params_of(scenario, profile)))
+            params = params_of(scenario, profile)
+            eig = np.linalg.eigvals(closed_loop_matrix(params))
             eig = eig[np.argsort(-np.abs(eig))]
             text = ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" if abs(z.imag) > 1e-9 else f"{z.real:.4f}" for z in eig)
-            lines.append(f"| {kind} | {profile} | {text} | {np.abs(eig).max():.4f} |")
+            stable = np.abs(eig).max() < 1.0 - 1e-9
+            margin = f"{1000 * delay_margin_steps(params) * params.dt:.0f}" if stable else "unstable (not < 1)"
+            omega = f"{params.bandwidth_rad_s:g}" if profile == "robust" else "-"
+            lines.append(f"| {kind} | {profile} | {omega} | {text} | {np.abs(eig).max():.4f} | {margin} |")
     return "\n".join(lines)
 
 

@@ -17,7 +17,7 @@ from diagrams.scenario import ScenarioConfig
 from systems.estimator import EstimatorParams
 from systems.follower_base import CONTROLLER_FAULTS, ControllerParams, FaultWindow
 from systems.mpc_qp import KinematicBounds
-from systems.omnibase import command_kind_of_controller
+from systems.omnibase import ACCELERATION_COMMAND, command_kind_of_controller
 
 
 def leader_params(config: ScenarioConfig) -> dict:
@@ -93,7 +93,10 @@ def controller_params(config: ScenarioConfig) -> ControllerParams:
                             weight_scale=float(c.weight_scale), weight_decay=float(c.weight_decay),
                             accel_cost=float(c.accel_cost), solver=c.solver,
                             velocity_state=c.velocity_state, offset_s=float(c.offset_s),
-                            profile=c.profile, bandwidth_rad_s=float(c.robust_bandwidth_rad_s),
+                            profile=c.profile,
+                            bandwidth_rad_s=float(c.robust_bandwidth_acceleration_rad_s
+                                                  if command_kind_of_controller(c.kind) == ACCELERATION_COMMAND
+                                                  else c.robust_bandwidth_velocity_rad_s),
                             braking_fraction=float(c.robust_braking_fraction),
                             effect_delay_s=(float(config.robot.servo_lag_s) + float(c.command_latency_s)
                                             if c.compensate_latency else 0.0),

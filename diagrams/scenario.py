@@ -90,11 +90,18 @@ class ControllerConfig:
     velocity_state: str = "command"
     offset_s: float = 0.002  # event offset after the sensor's sample: sensor-to-command latency
     # paper: Sect. IV-V as printed; robust: not the paper's (docs/CONTROL.md): even weights
-    # weight_scale, Riccati terminal cost, input weight from robust_bandwidth_rad_s, braking
+    # weight_scale, Riccati terminal cost, input weight from the robust bandwidth, braking
     # constraint at robust_braking_fraction of a_max.
     profile: str = "paper"
-    # pi / (4 * 0.1 s): 45 deg phase margin against an unknown 100 ms delay (docs/CONTROL.md)
-    robust_bandwidth_rad_s: float = 7.85
+    # Closed-loop bandwidth omega of the robust profile's LQR, per level (docs/CONTROL.md).
+    # Velocity level (integrator, gain omega): pi / (4 * 0.1 s), 45 deg phase margin left
+    # with an unknown 100 ms delay.
+    robust_bandwidth_velocity_rad_s: float = 7.85
+    # Acceleration level (double integrator, natural frequency omega, damping 1/sqrt(2)):
+    # delay margin 0.736 / omega = 25 ms on the whole state (60 ms on the pose alone,
+    # analysis.control_report); a 100 ms margin (omega 7.4) leaves the robot cm behind the
+    # leader: its velocity state is corrected only through the loop.
+    robust_bandwidth_acceleration_rad_s: float = 29.4
     # the linear law's deceleration where it meets the braking curve, 2 a_b, is a_max
     robust_braking_fraction: float = 0.5
     # robust: targets and base state predicted to when the command takes effect,
@@ -235,7 +242,8 @@ def _positive(config: ScenarioConfig):
     yield "controller.dt", c.controller.dt
     yield "controller.weight_scale", c.controller.weight_scale
     yield "controller.weight_decay", c.controller.weight_decay
-    yield "controller.robust_bandwidth_rad_s", c.controller.robust_bandwidth_rad_s
+    yield "controller.robust_bandwidth_velocity_rad_s", c.controller.robust_bandwidth_velocity_rad_s
+    yield "controller.robust_bandwidth_acceleration_rad_s", c.controller.robust_bandwidth_acceleration_rad_s
     yield "controller.robust_braking_fraction", c.controller.robust_braking_fraction
     for name in ("v_max", "a_max", "j_max"):
         for i, v in enumerate(getattr(c.controller, name)):

@@ -410,27 +410,38 @@ def feedforward_matrix(command_kind: str, N: int, dt: float) -> np.ndarray:
     (acceleration level) over each horizon period from the predicted targets t_1..t_N,
     ff_i = (F t)_i for the command u_{k+i}, i = 0..N-1.
 
-    Velocity: ff_i = (t_{i+1} - t_i) / dt for i >= 1, ff_0 = ff_1 (t_0 is not an input).
-    Acceleration: the second difference (t_{i+1} - 2 t_i + t_{i-1}) / dt^2 where it exists
-    (1 <= i <= N-2 in 0-based target indices), the ends repeated. N = 1: zero.
+    Velocity: ff_i = (t_{i+1} - t_i) / dt for i >= 1, ff_0 = 2 ff_1 - ff_2 (t_0 is not an
+    input: the velocity extrapolated linearly; N = 2: ff_0 = ff_1).
+    Acceleration: the acceleration half a period after t_i from the second differences of the
+    targets (below); N < 3: zero.
     """
     F = np.zeros((N, N))
     if N < 2:
         return F
     if command_kind == VELOCITY_COMMAND:
-        for i in range(N):
-            a = max(i - 1, 0)  # 0-based index of t_i (t_{i}) with t_{i+1} = index i
-            a = min(a, N - 2)
-            F[i, a] -= 1.0 / dt
-            F[i, a + 1] += 1.0 / dt
+        for i in range(1, N):
+            F[i, i - 1] -= 1.0 / dt  # t_i is the target at 0-based index i - 1
+            F[i, i] += 1.0 / dt
+        F[0] = 2.0 * F[1] - F[2] if N >= 3 else F[1]
         return F
     if N < 3:
         return F
+    # SD_j: the second difference centred on t_j (1-based j = 2..N-1). The constant
+    # accelerations u that pass through the samples obey SD_j = (u_{j-1} + u_j) / 2, so u_i is
+    # the mean of SD_i and SD_{i+1}, i.e. the acceleration half a period after t_i; where one of
+    # them is missing, the nearest two SD are extrapolated linearly.
+    SD = np.zeros((N + 1, N))  # row j: SD_j (rows 2..N-1 filled)
+    for j in range(2, N):
+        SD[j, j - 2] += 1.0 / dt**2
+        SD[j, j - 1] -= 2.0 / dt**2
+        SD[j, j] += 1.0 / dt**2
+    if N == 3:
+        return np.tile(SD[2], (N, 1))
     for i in range(N):
-        c = min(max(i - 1, 1), N - 2)  # centre of the second difference (0-based target index)
-        F[i, c - 1] += 1.0 / dt**2
-        F[i, c] -= 2.0 / dt**2
-        F[i, c + 1] += 1.0 / dt**2
+        centre = i + 0.5  # u_i ~ SD at "j = i + 1/2"
+        lo = int(min(max(np.floor(centre), 2), N - 2))
+        w = centre - lo
+        F[i] = (1.0 - w) * SD[lo] + w * SD[lo + 1]
     return F
 
 

@@ -123,12 +123,16 @@ def test_robust_cost_equals_a_loop_built_rollout(kind):
         p, v, total = p0.copy(), v0.copy(), 0.0
         for i in range(N):
             if kind == VELOCITY_COMMAND:
-                j = max(i, 1)
-                ff = (T[j] - T[j - 1]) / DT
+                vel = lambda j: (T[j] - T[j - 1]) / DT
+                ff = vel(i) if i >= 1 else 2 * vel(1) - vel(2)
                 p = p + U[i] * DT
             else:
-                c = min(max(i - 1, 1), N - 2)
-                ff = (T[c + 1] - 2 * T[c] + T[c - 1]) / DT**2
+                # Mean of the second differences centred on t_i and t_{i+1} (1-based), the
+                # ends extrapolated linearly (t_j is T[j - 1]).
+                sd = lambda j: (T[j] - 2 * T[j - 1] + T[j - 2]) / DT**2
+                c = i + 0.5
+                lo = int(min(max(np.floor(c), 2), N - 2))
+                ff = (1 - (c - lo)) * sd(lo) + (c - lo) * sd(lo + 1)
                 p = p + v * DT + 0.5 * U[i] * DT**2
                 v = v + U[i] * DT
             total += R * np.sum((U[i] - ff) ** 2)
