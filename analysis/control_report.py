@@ -34,6 +34,7 @@ from diagrams.params import controller_params
 from diagrams.scenario import load_scenario
 from systems.mpc import FollowerMpc
 from systems.mpc_qp import AffineUpdate
+from systems.omnibase import ACCELERATION_COMMAND
 
 PROFILES = ("paper", "robust")
 LEVELS = (("velocity", "sim-velocity"), ("acceleration", "sim-acceleration"))
