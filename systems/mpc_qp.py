@@ -581,8 +581,13 @@ def braking_velocity_limits(command_kind: str, N: int, dt: float, bounds: Kinema
         w_up = w_up + a_up * dt
         floor_up[i], ceil_lo[i] = w_dn, w_up
     margin = 1e-4 * b.v_max
-    upper = np.maximum(up_curve, floor_up + margin)
-    lower = np.minimum(lo_curve, ceil_lo - margin)
+    # Where that braking would itself leave the velocity bound within the horizon, it is not
+    # a feasible plan: the axis' limit is dropped this period (the rows' own bounds and the
+    # fallback keep the robot safe; the constraint is a performance one).
+    feasible_up = np.all(floor_up + margin >= -b.v_max * (1.0 - 1e-3), axis=0)
+    feasible_lo = np.all(ceil_lo - margin <= b.v_max * (1.0 - 1e-3), axis=0)
+    upper = np.where(feasible_up, np.maximum(up_curve, floor_up + margin), np.inf)
+    lower = np.where(feasible_lo, np.minimum(lo_curve, ceil_lo - margin), -np.inf)
     return lower, upper
 
 

@@ -152,37 +152,50 @@ def test_robust_cost_equals_a_loop_built_rollout(kind):
         assert 0.5 * u @ H @ u + h @ u + c == pytest.approx(cost(u), rel=1e-9)
 
 
-def robust_controller(kind):
+def controller(kind, profile="robust"):
     config = ScenarioConfig()
     config.controller.kind = kind
-    config.controller.profile = "robust"
+    config.controller.profile = profile
     config.controller.solver = "clarabel"
     return FollowerMpc(params.controller_params(config))
 
 
 @pytest.mark.parametrize("kind", ["velocity", "acceleration"])
 def test_braking_constraint_never_makes_the_qp_infeasible(kind):
-    """From random states inside the bounds (moving fast at the target, accelerating), the
-    QP with the braking rows is solved and its first command keeps every bound of u_k."""
-    mpc = robust_controller(kind)
+    """From random states inside the bounds (moving fast at the target, accelerating) from
+    which the paper's QP (the same bound rows, no braking rows) is feasible, the QP with the
+    braking rows is solved too and its first command keeps every bound of u_k."""
+    mpc = controller(kind)
+    paper = controller(kind, "paper")
+    checked = 0
     qp = mpc.qp
     b = qp.bounds
     rng = np.random.default_rng(7)
-    for _ in range(30):
+    for i in range(60):
         p0 = rng.uniform(-1, 1, 3)
-        target = np.tile(p0 + rng.uniform(-0.3, 0.3, 3), N)
+        # Half the instances: a target running at up to twice v_max (a spinning salsa
+        # leader's), the robot near its velocity bound.
+        fast = i % 2 == 1
+        vh = rng.uniform(-2, 2, 3) * b.v_max if fast else np.zeros(3)
+        t0 = p0 + rng.uniform(-0.3, 0.3, 3)
+        target = np.concatenate([t0 + vh * DT * j for j in range(1, N + 1)])
+        reach = 0.999 if fast else 0.95
         if kind == "velocity":
-            u2 = rng.uniform(-1, 1, 3) * b.v_max * 0.95
+            u2 = rng.uniform(-1, 1, 3) * b.v_max * reach
             u1 = np.clip(u2 + rng.uniform(-1, 1, 3) * b.a_max * DT, -b.v_max, b.v_max)
             v0 = u1
         else:
-            v0 = rng.uniform(-1, 1, 3) * b.v_max * 0.8
+            v0 = rng.uniform(-1, 1, 3) * b.v_max * (reach if fast else 0.8)
             u1 = rng.uniform(-1, 1, 3) * b.a_max
             u2 = np.zeros(3)
+        if paper.step(target, p0, v0, u1, u2)[1] != 0:
+            continue  # no feasible plan from this state at all
+        checked += 1
         u, status, _, violated = mpc.step(target, p0, v0, u1, u2)
         assert status == 0 and not violated
         lo, up = qp.first_command_interval(v0, u1, u2)
         assert np.all(u >= lo - 1e-9) and np.all(u <= up + 1e-9)
+    assert checked >= 40
 
 
 @pytest.mark.parametrize("kind", ["velocity", "acceleration"])

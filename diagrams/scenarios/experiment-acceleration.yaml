@@ -27,6 +27,9 @@ estimator:
   phase_cutoff_hz: 8.0
   lift_off_from_rhythm: false                       # see experiment-velocity.yaml
 controller:
+  # Not the paper's MPC (Sect. IV-V: profile paper): the robust profile, chosen by the numbers
+  # (docs/CONTROL.md: experiment_table and the fault matrix, both profiles).
+  profile: robust
   kind: acceleration
   N: 4                                              # Sect. VI
   dt: 0.028                                         # Sect. VI

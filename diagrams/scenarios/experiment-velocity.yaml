@@ -44,6 +44,9 @@ estimator:
   # mocap feet (0.2 mm noise), not evaluated on these leg tracks (~1 mm per scan).
   lift_off_from_rhythm: false
 controller:
+  # Not the paper's MPC (Sect. IV-V: profile paper): the robust profile, chosen by the numbers
+  # (docs/CONTROL.md: experiment_table and the fault matrix, both profiles).
+  profile: robust
   kind: velocity
   N: 4                                              # Sect. VI
   dt: 0.028                                         # Sect. VI
