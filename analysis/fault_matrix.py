@@ -12,6 +12,8 @@ is paired with the same scenario and seed without the fault (the baseline). Colu
 - recovery: time from the fault's end after which the error stays within the envelope
   max(1 cm, 1.5 x the baseline's max over that window) and max(2 deg, 1.5 x ...) to the end of
   the run (0: never left it; "never": still outside at the end);
+- estimate back (`--starts`): the same for the estimator's current target against the truth
+  (envelope max(1 cm, 1.5 x the baseline's estimate error)): what the controller can follow;
 - bound violations: `metrics.bound_violations` (must be 0); mpc failures: fallback commands;
 - NaN: any non-finite value in the estimator's, controller's or base's logged outputs.
 """
@@ -139,7 +141,25 @@ def evaluate(log, metrics, config, fault: FaultConfig, baseline_log=None) -> Dic
         ang_thr = max(ANG_FLOOR_DEG, ENVELOPE * row["base_ang_max_deg"])
     row["pos_envelope_m"], row["ang_envelope_deg"] = pos_thr, ang_thr
     row["recovery_s"] = recovery_time(t, pe, ae, fault.start_s + fault.duration_s, pos_thr, ang_thr)
+    # The estimator's share: when its current target (what the controller follows) is back
+    # within the same kind of envelope (max(1 cm, 1.5 x the baseline's estimate error)).
+    est = estimate_errors(log, t0)
+    est_thr = POS_FLOOR_M
+    if baseline_log is not None:
+        est_b = estimate_errors(baseline_log, t0)
+        est_thr = max(POS_FLOOR_M, ENVELOPE * float(est_b[tb >= fault.start_s - 1e-9].max()))
+    row["estimate_recovery_s"] = recovery_time(t, est, np.zeros_like(est), fault.start_s + fault.duration_s,
+                                               est_thr, np.inf)
     return row
+
+
+def estimate_errors(log, control_start_s: float):
+    """Position error [m] of the estimator's current target against the truth tracked frame,
+    from the control start on (the samples of `tracking_errors`)."""
+    keep = log["t"] >= control_start_s - 1e-9
+    truth = log["leader_tracked_frame"][keep]
+    estimate = log["current_target"][keep]
+    return np.hypot(estimate[:, 0] - truth[:, 0], estimate[:, 1] - truth[:, 1])
 
 
 def run_case(case: FaultCase, duration_s: float = 14.0, seed: int = 0, baseline=None, overrides=()) -> Dict:
@@ -204,6 +224,7 @@ def start_sweep(cases, starts, duration_s: float = 16.0, seed: int = 0, override
         rows.append(dict(scenario=case.scenario, kind=case.fault.kind, size=case.size_text,
                          starts=list(starts), pos_max_m=[r["pos_max_m"] for r in per],
                          recovery_s=recoveries,
+                         estimate_recovery_s=[r["estimate_recovery_s"] for r in per],
                          worst_recovery_s=None if None in recoveries else max(recoveries),
                          bound_violations=sum(r["bound_violations"] for r in per),
                          finite=all(r["finite"] for r in per)))
@@ -211,12 +232,14 @@ def start_sweep(cases, starts, duration_s: float = 16.0, seed: int = 0, override
 
 
 def markdown_starts(rows: List[Dict]) -> str:
-    lines = ["| scenario | fault | size | max pos err [cm] per start | recovery [s] per start | bound violations | NaN |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| scenario | fault | size | max pos err [cm] per start | recovery [s] per start "
+             "| estimate back [s] per start | bound violations | NaN |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    fmt = lambda xs: " ".join("never" if x is None else f"{x:.1f}" for x in xs)
     for r in rows:
         errs = " ".join(f"{100 * e:.1f}" for e in r["pos_max_m"])
-        recs = " ".join("never" if x is None else f"{x:.1f}" for x in r["recovery_s"])
-        lines.append(f"| {r['scenario']} | {r['kind']} | {r['size']} | {errs} | {recs} | {r['bound_violations']} "
+        lines.append(f"| {r['scenario']} | {r['kind']} | {r['size']} | {errs} | {fmt(r['recovery_s'])} "
+                     f"| {fmt(r['estimate_recovery_s'])} | {r['bound_violations']} "
                      f"| {'none' if r['finite'] else 'NaN'} |")
     return "\n".join(lines)
 
