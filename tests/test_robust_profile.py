@@ -271,3 +271,28 @@ def test_predict_to_effect_shifts_a_constant_velocity_motion_exactly():
         expected = np.concatenate([t0 + v * (DT * i + delay) for i in range(1, N + 1)])
         np.testing.assert_allclose(shifted, expected, atol=1e-12)
         np.testing.assert_allclose(p, pose + velocity * delay)
+
+
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
+def test_persistent_osqp_matches_clarabel_on_the_robust_qp(kind):
+    """The default backend on the robust QP (braking rows loaded) against Clarabel."""
+    config = ScenarioConfig()
+    config.controller.kind = kind
+    config.controller.profile = "robust"
+    osqp = FollowerMpc(params.controller_params(config))
+    reference = controller(kind)
+    b = osqp.qp.bounds
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        p0 = rng.uniform(-1, 1, 3)
+        vh = rng.uniform(-1, 1, 3)
+        t0 = p0 + rng.uniform(-0.5, 0.5, 3)
+        target = np.concatenate([t0 + vh * DT * j for j in range(1, N + 1)])
+        v0 = rng.uniform(-0.5, 0.5, 3) * b.v_max
+        u1 = v0 if kind == "velocity" else rng.uniform(-0.5, 0.5, 3) * b.a_max
+        u2 = u1.copy()
+        u_a, s_a, _, _ = osqp.step(target, p0, v0, u1, u2)
+        u_b, s_b, _, _ = reference.step(target, p0, v0, u1, u2)
+        assert s_a == 0 and s_b == 0
+        scale = b.v_max if kind == "velocity" else b.a_max
+        np.testing.assert_allclose(u_a / scale, u_b / scale, atol=1e-4)
