@@ -152,11 +152,11 @@ def test_robust_cost_equals_a_loop_built_rollout(kind):
         assert 0.5 * u @ H @ u + h @ u + c == pytest.approx(cost(u), rel=1e-9)
 
 
-def controller(kind, profile="robust"):
+def controller(kind, profile="robust", solver="clarabel"):
     config = ScenarioConfig()
     config.controller.kind = kind
     config.controller.profile = profile
-    config.controller.solver = "clarabel"
+    config.controller.solver = solver
     return FollowerMpc(params.controller_params(config))
 
 
@@ -276,10 +276,7 @@ def test_predict_to_effect_shifts_a_constant_velocity_motion_exactly():
 @pytest.mark.parametrize("kind", ["velocity", "acceleration"])
 def test_persistent_osqp_matches_clarabel_on_the_robust_qp(kind):
     """The default backend on the robust QP (braking rows loaded) against Clarabel."""
-    config = ScenarioConfig()
-    config.controller.kind = kind
-    config.controller.profile = "robust"
-    osqp = FollowerMpc(params.controller_params(config))
+    osqp = controller(kind, solver="osqp_persistent")
     reference = controller(kind)
     b = osqp.qp.bounds
     rng = np.random.default_rng(11)
