@@ -311,21 +311,21 @@ def main(argv=None) -> int:
     p.add_argument("--figures", type=Path, default=None, help="folder for the PNG figures")
     p.add_argument("--no-region", action="store_true", help="skip the recovery-region grid")
     args = p.parse_args(argv)
-    print("## Closed-loop eigenvalues of the unconstrained MPC\n")
+    print("### Closed-loop eigenvalues of the unconstrained MPC\n")
     print(eigen_table())
     regions = {}
     if not args.no_region:
         for kind, scenario in LEVELS:
             for profile in PROFILES:
                 regions[(kind, profile)] = recovery_region(params_of(scenario, profile), REGION_ERRORS, REGION_VELOCITIES)
-        print("\n## Recovery region: largest initial error [m] recovered (< 1 cm for good) within 2 s\n")
+        print("\n### Recovery region: largest initial error [m] recovered (< 1 cm for good) within 2 s\n")
         print("(* : some smaller errors at that velocity are not recovered)\n")
         print(region_table(regions))
     if args.sims:
-        print("\n## Closed loop, seed 0, 20 s\n")
+        print("\n### Closed loop, seed 0, 20 s\n")
         print(sims_table())
     if args.seeds:
-        print("\n## Closed loop, seeds\n")
+        print("\n### Closed loop, seeds\n")
         print(seeds_table())
     if args.figures:
         args.figures.mkdir(parents=True, exist_ok=True)
