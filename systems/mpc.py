@@ -342,9 +342,12 @@ class FollowerMpc(FollowerBase):
         """(h, lower, upper) of the program for these inputs (headings unwrapped next to the
         robot's unless told otherwise), as `step` loads them; views of buffers that the next
         call overwrites."""
-        self._fill(np.asarray(target, float), np.asarray(pose, float), np.asarray(velocity, float),
+        velocity = np.asarray(velocity, float)
+        self._fill(np.asarray(target, float), np.asarray(pose, float), velocity,
                    np.asarray(u1, float), np.asarray(u2, float), unwrap)
         self._products()
+        if self._robust:
+            self._brake_rows(velocity, np.asarray(u1, float), np.asarray(u2, float))
         return self._h, self._lo, self._up
 
     def _fill(self, target, pose, velocity, u1, u2, unwrap=True):

@@ -293,3 +293,22 @@ def test_persistent_osqp_matches_clarabel_on_the_robust_qp(kind):
         assert s_a == 0 and s_b == 0
         scale = b.v_max if kind == "velocity" else b.a_max
         np.testing.assert_allclose(u_a / scale, u_b / scale, atol=1e-4)
+
+
+def test_loaded_velocity_rows_are_the_bounds_intersected_with_the_braking_limits():
+    mpc = controller("velocity")
+    qp = mpc.qp
+    rng = np.random.default_rng(2)
+    n = 3 * N
+    for _ in range(10):
+        p0 = rng.uniform(-1, 1, 3)
+        target = np.tile(p0 + rng.uniform(-0.5, 0.5, 3), N)
+        u1 = rng.uniform(-0.5, 0.5, 3)
+        u2 = u1.copy()
+        _, lo, up = mpc.qp_vectors(target, p0, np.zeros(3), u1, u2)
+        b_lo, b_up = qp.braking_limits(target, p0, None, u1, u2)
+        r_lo, r_up = qp.constraint_bounds(None, u1, u2)
+        tol = 1e-4  # the rows' back-off (ppm of the bounds)
+        np.testing.assert_allclose(up[:n], np.minimum(r_up[:n], np.maximum(b_up, r_lo[:n])), atol=tol)
+        np.testing.assert_allclose(lo[:n], np.maximum(r_lo[:n], np.minimum(b_lo, r_up[:n])), atol=tol)
+        assert np.any(up[:n] < r_up[:n] - 1e-3) or np.any(lo[:n] > r_lo[:n] + 1e-3)
