@@ -15,7 +15,7 @@ from typing import Tuple
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from systems.mpc_qp import CommandBounds, KinematicBounds
+from systems.mpc_qp import PROFILES, CommandBounds, KinematicBounds
 from systems.omnibase import ACCELERATION_COMMAND
 
 # Discrete state of the follower controllers: three groups, the first two read out directly
@@ -79,12 +79,23 @@ class ControllerParams:
     # 4e-5 / 2.3e-3 at 10^4 (BENCHMARKS.md).
     cost_scale: float = 1000.0
     faults: Tuple[FaultWindow, ...] = ()
+    # profile: "paper" (Sect. IV-V) or "robust" (docs/CONTROL.md: even weights, Riccati
+    # terminal cost, input weight from bandwidth_rad_s [rad/s], braking constraint at
+    # braking_fraction of a_max).
+    profile: str = "paper"
+    bandwidth_rad_s: float = 7.85
+    braking_fraction: float = 0.5
+    # Robust profile: targets and pose predicted this far ahead, to when the command takes
+    # effect (`mpc_qp.predict_to_effect`): the servo lag plus uncompensated latency [s].
+    effect_delay_s: float = 0.0
 
     def __post_init__(self):
         if self.kind not in CONTROLLER_KINDS:
             raise ValueError(f"unknown controller kind {self.kind!r}")
         if self.velocity_state not in VELOCITY_STATES:
             raise ValueError(f"velocity_state must be command or measured, got {self.velocity_state!r}")
+        if self.profile not in PROFILES:
+            raise ValueError(f"unknown controller profile {self.profile!r}")
         if not self.cost_scale > 0.0:
             raise ValueError(f"cost_scale must be > 0, got {self.cost_scale!r}")
         for fault in self.faults:
@@ -210,6 +221,12 @@ class FollowerBase(LeafSystem):
         velocity = (np.asarray(self._velocity.Eval(context), float)
                     if self._velocity.HasValue(context) else np.zeros(3))
         return pose, velocity
+
+    def measured_velocity(self, context) -> np.ndarray:
+        """The base's measured velocity (`robot_velocity`; zeros if unconnected)."""
+        if self._velocity.HasValue(context):
+            return np.asarray(self._velocity.Eval(context), float)
+        return np.zeros(3)
 
     def fallback(self, velocity, u1, u2, started):
         """The brake command (`CommandBounds.brake_command`) as a `compute` answer."""
