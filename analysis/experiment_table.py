@@ -57,14 +57,15 @@ def read_runs(folders: List[str]) -> List[dict]:
     return rows
 
 
-def simulate_runs(seeds: List[int], duration: float, out: Optional[str], scenarios=SCENARIOS) -> List[dict]:
+def simulate_runs(seeds: List[int], duration: float, out: Optional[str], scenarios=SCENARIOS,
+                  overrides=()) -> List[dict]:
     from diagrams.scenario import load_scenario
     from analysis.runs import run, simulate
 
     rows = []
     for name in scenarios:
         for seed in seeds:
-            config = load_scenario(name, [f"sim.seed={seed}", f"sim.duration_s={duration}"])
+            config = load_scenario(name, [*overrides, f"sim.seed={seed}", f"sim.duration_s={duration}"])
             if out:
                 folder = Path(out) / f"{name}-seed{seed}"
                 folder.mkdir(parents=True, exist_ok=True)
@@ -135,8 +136,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 5])
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", help="write run folders here (simulating)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                    help="scenario override for every run (e.g. controller.profile=paper)")
     args = ap.parse_args(argv)
-    rows = read_runs(args.runs) if args.runs else simulate_runs(args.seeds, args.duration, args.out)
+    rows = read_runs(args.runs) if args.runs else simulate_runs(args.seeds, args.duration, args.out,
+                                                                overrides=args.overrides)
     print(markdown_table(rows))
     print()
     for line in done_when(rows):
