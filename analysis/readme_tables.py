@@ -55,6 +55,14 @@ def channels_table() -> str:
     return channel_table()
 
 
+def controllers_table(rows=None) -> str:
+    """`python -m analysis.compare_controllers --seeds 0 11 --duration 20` (all its rows, or
+    the first `rows`)."""
+    from analysis.compare_controllers import ROWS, markdown_table, run_rows
+
+    return markdown_table(run_rows("sim-velocity", [0, 11], 20.0, rows=ROWS[:rows] if rows else ROWS))
+
+
 def scenarios_table() -> str:
     from diagrams.scenario_doc import shipped_scenarios
 
@@ -67,6 +75,7 @@ def scenarios_table() -> str:
 TABLES: Dict[str, Tuple[str, Callable[[], str]]] = {
     "scenarios": ("pbdr scenarios", scenarios_table),
     "simulation": ("python -m analysis.readme_tables simulation", simulation_table),
+    "controllers": ("python -m analysis.compare_controllers --seeds 0 11 --duration 20", controllers_table),
     "channels": ("python -m analysis.hil_table --channels", channels_table),
 }
 

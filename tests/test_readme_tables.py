@@ -26,6 +26,14 @@ def test_the_first_simulation_row_matches_a_rerun(blocks):
     assert simulation_row(scenario, int(seed)) == first, "rerun: python -m analysis.readme_tables --write simulation"
 
 
+def test_the_first_controller_row_matches_a_rerun(blocks):
+    from analysis.readme_tables import controllers_table
+
+    first = table_rows(blocks["controllers"])[0]
+    assert table_rows(controllers_table(rows=1)) == [first], \
+        "rerun: python -m analysis.readme_tables --write controllers"
+
+
 def test_a_block_is_replaced_and_the_prose_around_it_kept():
     text = "intro\n<!-- readme_tables: x -->\nold\n<!-- /readme_tables -->\nafter\n"
     assert replace_blocks(text, {"x": "new"}) == "intro\n<!-- readme_tables: x -->\nnew\n<!-- /readme_tables -->\nafter\n"
