@@ -63,6 +63,21 @@ def controllers_table(rows=None) -> str:
     return markdown_table(run_rows("sim-velocity", [0, 11], 20.0, rows=ROWS[:rows] if rows else ROWS))
 
 
+def experiments_table(profile: str = "") -> str:
+    """`python -m analysis.experiment_table --seeds 0 5 --duration 30 [--set controller.profile=P]`."""
+    from analysis.experiment_table import markdown_table, simulate_runs
+
+    overrides = [f"controller.profile={profile}"] if profile else []
+    return markdown_table(simulate_runs([0, 5], 30.0, None, overrides=overrides))
+
+
+def faults_table() -> str:
+    """`python -m analysis.fault_matrix --set controller.profile=paper`."""
+    from analysis.fault_matrix import fault_matrix, markdown
+
+    return markdown(fault_matrix(14.0, 0, None, overrides=["controller.profile=paper"]))
+
+
 def scenarios_table() -> str:
     from diagrams.scenario_doc import shipped_scenarios
 
@@ -76,6 +91,10 @@ TABLES: Dict[str, Tuple[str, Callable[[], str]]] = {
     "scenarios": ("pbdr scenarios", scenarios_table),
     "simulation": ("python -m analysis.readme_tables simulation", simulation_table),
     "controllers": ("python -m analysis.compare_controllers --seeds 0 11 --duration 20", controllers_table),
+    "experiments": ("python -m analysis.experiment_table --seeds 0 5 --duration 30", experiments_table),
+    "experiments-paper": ("python -m analysis.experiment_table --seeds 0 5 --duration 30 --set controller.profile=paper",
+                          lambda: experiments_table("paper")),
+    "faults": ("python -m analysis.fault_matrix --set controller.profile=paper", faults_table),
     "channels": ("python -m analysis.hil_table --channels", channels_table),
 }
 
