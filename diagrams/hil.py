@@ -277,6 +277,18 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
 
 
+def side_log(side: LcmSide, simulator, wall_start: float) -> dict:
+    """A side's log after its run: (K, n) arrays per logged signal, "t", "wall_start" (the
+    wall time of its clock's 0) and "steps" (the simulator's step count)."""
+    data = side.logger.FindLog(simulator.get_context())
+    values = np.array(data.data()).T
+    log = {name: values[:, rows] for name, rows in side.rows.items()}
+    log["t"] = np.array(data.sample_times())
+    log["wall_start"] = np.array([wall_start])
+    log["steps"] = np.array([simulator.get_num_steps_taken()])
+    return log
+
+
 def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] = None, seed: int = 0,
                  monitor: Optional[Callable] = None, should_stop: Optional[Callable[[], bool]] = None,
                  integrator=None, priority: int = 0) -> dict:
@@ -330,13 +342,7 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
             simulator.AdvanceTo(duration_s)
     finally:
         gc.enable()
-    data = side.logger.FindLog(simulator.get_context())
-    values = np.array(data.data()).T
-    log = {name: values[:, rows] for name, rows in side.rows.items()}
-    log["t"] = np.array(data.sample_times())
-    log["wall_start"] = np.array([wall_start])
-    log["steps"] = np.array([simulator.get_num_steps_taken()])
-    return log
+    return side_log(side, simulator, wall_start)
 
 
 def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, duration_s: float, *,
@@ -404,13 +410,7 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
             _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, h.base_state_wait_s, wall_start)
     finally:
         gc.enable()
-    data = side.logger.FindLog(simulator.get_context())
-    values = np.array(data.data()).T
-    log = {name: values[:, rows] for name, rows in side.rows.items()}
-    log["t"] = np.array(data.sample_times())
-    log["wall_start"] = np.array([wall_start])
-    log["steps"] = np.array([simulator.get_num_steps_taken()])
-    return log
+    return side_log(side, simulator, wall_start)
 
 
 def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_state_wait_s, wall_start):
