@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.runs import simulate  # noqa: E402
-from diagrams.hil import build_follower_side, over_lcm  # noqa: E402
+from diagrams.hil import answer_lead_s, build_follower_side, over_lcm  # noqa: E402
 from diagrams.scenario import load_scenario  # noqa: E402
 from systems.lcm_signal import encode  # noqa: E402
 
@@ -70,8 +70,7 @@ def main(argv=None) -> int:
     side = build_follower_side(config, lcm)
     simulator = Simulator(side.diagram)
     simulator.Initialize()
-    c = over_lcm(config).controller
-    lead = (c.offset_s - over_lcm(config).sensor.offset_s) % c.dt + config.hil.publish_delay_s + 1e-6
+    lead = config.hil.publish_delay_s + answer_lead_s(config)  # from the sample time
     spent = {gap: [] for gap in args.gaps}
     for k, (measurement, base, t_sample) in enumerate(messages):
         gap = args.gaps[k % len(args.gaps)]

@@ -345,6 +345,15 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     return side_log(side, simulator, wall_start)
 
 
+def answer_lead_s(config: ScenarioConfig) -> float:
+    """How far the sample-clocked follower advances its clock past a sample's publication:
+    to the command's publish event (the controller's offset after the sample over LCM, whose
+    publish delay equals the sample's own) and a microsecond beyond it."""
+    lcm_config = over_lcm(config)
+    c = lcm_config.controller
+    return (c.offset_s - lcm_config.sensor.offset_s) % c.dt + 1e-6
+
+
 def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, duration_s: float, *,
                        start_at: Optional[float] = None, seed: int = 0, trigger_channel: Optional[str] = None) -> dict:
     """Simulates the follower side clocked by its samples, and returns its log.
@@ -386,9 +395,8 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
 
     for channel in newest:
         lcm.Subscribe(channel, stamp_of(channel))
-    h, c = config.hil, over_lcm(config).controller
-    # from a sample's publication to the command's publish event, on the follower's clock
-    lead_s = (c.offset_s - over_lcm(config).sensor.offset_s) % c.dt + 1e-6
+    h = config.hil
+    lead_s = answer_lead_s(config)
     simulator = Simulator(side.diagram)
     context = simulator.get_mutable_context()
     side.diagram.SetRandomContext(context, RandomGenerator(seed))
