@@ -11,8 +11,11 @@ PBDR_MEASUREMENT and PBDR_BASE_STATE messages, one period at a time: publish, ta
 publication; what `run_sample_clocked` does as each sample arrives). Between periods the
 process either goes straight on or sleeps `gap` ms (an 8 ms gap is a 10 ms period's idle
 time). The gaps are interleaved period by period, so every column saw the same machine
-load. Prints p50 / p99 of the `AdvanceTo` per gap and the machine with its load.
-A script, never a timed test.
+load. Two followers are fed side by side, period by period: one as `run_sample_clocked` runs
+it (after each answer its clock goes on, untimed, to `idle_lead_s` past the sample: the
+period's other events, the logger's among them, done while it waits), one that leaves those
+events to the next sample's `AdvanceTo`. Prints p50 / p99 of the timed `AdvanceTo` per gap
+and follower, and the machine with its load. A script, never a timed test.
 """
 
 import argparse
@@ -27,7 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.runs import simulate  # noqa: E402
-from diagrams.hil import answer_lead_s, build_follower_side, over_lcm  # noqa: E402
+from diagrams.hil import answer_lead_s, build_follower_side, idle_lead_s, over_lcm  # noqa: E402
 from diagrams.scenario import load_scenario  # noqa: E402
 from systems.lcm_signal import encode  # noqa: E402
 
@@ -66,30 +69,38 @@ def main(argv=None) -> int:
         overrides.append(f"controller.solver={args.solver}")
     config = load_scenario(args.scenario, overrides)
     messages = recorded_messages(config, args.periods + 100)
-    lcm = DrakeLcm("memq://")
-    side = build_follower_side(config, lcm)
-    simulator = Simulator(side.diagram)
-    simulator.Initialize()
+    followers = {}
+    for idle in (True, False):
+        lcm = DrakeLcm("memq://")
+        side = build_follower_side(config, lcm)
+        simulator = Simulator(side.diagram)
+        simulator.Initialize()
+        followers[idle] = (lcm, simulator)
     lead = config.hil.publish_delay_s + answer_lead_s(config)  # from the sample time
-    spent = {gap: [] for gap in args.gaps}
+    idle_s = idle_lead_s(config)
+    spent = {(gap, idle): [] for gap in args.gaps for idle in followers}
     for k, (measurement, base, t_sample) in enumerate(messages):
         gap = args.gaps[k % len(args.gaps)]
-        if gap > 0:
-            time.sleep(gap / 1000.0)
-        lcm.Publish("PBDR_MEASUREMENT", measurement)
-        lcm.Publish("PBDR_BASE_STATE", base)
-        lcm.HandleSubscriptions(0)
-        started = time.perf_counter()
-        simulator.AdvanceTo(t_sample + lead)
-        if k >= 100:  # the first second: warm-up
-            spent[gap].append(1000.0 * (time.perf_counter() - started))
+        for idle, (lcm, simulator) in (followers.items() if k % 2 else reversed(followers.items())):
+            if gap > 0:
+                time.sleep(gap / 1000.0)
+            lcm.Publish("PBDR_MEASUREMENT", measurement)
+            lcm.Publish("PBDR_BASE_STATE", base)
+            lcm.HandleSubscriptions(0)
+            started = time.perf_counter()
+            simulator.AdvanceTo(t_sample + lead)
+            if k >= 100:  # the first second: warm-up
+                spent[gap, idle].append(1000.0 * (time.perf_counter() - started))
+            if idle:
+                simulator.AdvanceTo(t_sample + idle_s)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f} (1 min), python {platform.python_version()}; "
           f"{args.scenario}, solver {config.controller.solver}")
-    print(f"{'idle before the sample [ms]':>28}{'periods':>9}{'p50 [ms]':>10}{'p99 [ms]':>10}")
-    for gap, values in spent.items():
+    print(f"{'idle before the sample [ms]':>28}{'periods':>9}  {'follower':<34}{'p50 [ms]':>10}{'p99 [ms]':>10}")
+    for (gap, idle), values in spent.items():
         v = np.array(values)
-        print(f"{gap:>28g}{len(v):>9}{np.percentile(v, 50):>10.3f}{np.percentile(v, 99):>10.3f}")
+        what = "period's other events while idle" if idle else "other events before the next answer"
+        print(f"{gap:>28g}{len(v):>9}  {what:<34}{np.percentile(v, 50):>10.3f}{np.percentile(v, 99):>10.3f}")
     return 0
 
 

@@ -390,6 +390,19 @@ def answer_lead_s(config: ScenarioConfig) -> float:
     return (c.offset_s - lcm_config.sensor.offset_s) % c.dt + 1e-6
 
 
+# How far short of the next sample's earliest time stamp the follower's clock stops while it
+# waits (`idle_lead_s`); at most half the sensor's period.
+IDLE_GUARD_S = 0.001
+
+
+def idle_lead_s(config: ScenarioConfig) -> float:
+    """How far past a sample the sample-clocked follower advances its clock after answering
+    it: to IDLE_GUARD_S before the next sample can be stamped (a sensor period later), so the
+    events in between (the logger's at the period's start) are done while it waits."""
+    period = config.sensor.period_s
+    return period - min(IDLE_GUARD_S, 0.5 * period)
+
+
 def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, duration_s: float, *,
                        start_at: Optional[float] = None, seed: int = 0, trigger_channel: Optional[str] = None) -> dict:
     """Simulates the follower side clocked by its samples, and returns its log.
@@ -456,7 +469,8 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     try:
         with realtime_scheduling(h.realtime_priority, lcm_threads(lcm)):
             rows = _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, h.base_state_wait_s,
-                                   wall_start, lambda: _note_receipts(tap.drain(), received))
+                                   wall_start, lambda: _note_receipts(tap.drain(), received),
+                                   idle_lead_s(config))
     finally:
         gc.enable()
         _note_receipts(tap.drain(), received)
@@ -473,10 +487,12 @@ FOLLOWER_TIMING_COLUMNS = ("sample_time_s", "kernel_receive_wall_s", "seen_wall_
 
 
 def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_state_wait_s, wall_start,
-                    after_answer: Optional[Callable[[], None]] = None):
+                    after_answer: Optional[Callable[[], None]] = None, idle_lead_s: float = 0.0):
     """`run_sample_clocked`'s loop: wait on the link, advance at each new sample of `trigger`;
     `after_answer` (reading the trigger channel's arrival tap, so its buffer never fills) is
-    called after each answer.
+    called after each answer; then the clock goes on to idle_lead_s past the sample (short of
+    the next sample: `idle_lead_s`), so that only the sample's own events lie between its
+    arrival and its answer.
 
     Returns:
         per answered sample [time stamp, nan, seen, base state in, answered] (wall times:
@@ -500,6 +516,11 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
             rows.append((t, math.nan, seen, ready, time.time()))
             if after_answer is not None:
                 after_answer()
+            # the period's remaining events (the logger's at the period's start among them)
+            # run now, while the follower waits, not between the next sample and its answer
+            idle_until = min(t + idle_lead_s, duration_s)
+            if idle_until > context.get_time():
+                simulator.AdvanceTo(idle_until)
         elif time.time() - wall_start > duration_s + 1.0:
             break
     return rows

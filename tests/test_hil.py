@@ -312,3 +312,14 @@ def test_the_follower_latency_parts_add_up_from_its_timing_rows():
                          ("base_state_wait", (0.0, 0.1, 0.2)), ("compute", (1.0, 1.2, 1.4))):
         assert m[f"follower_{name}_ms_p50"] == pytest.approx(values[1], abs=1e-6)
         assert m[f"follower_{name}_ms_p99"] == pytest.approx(np.percentile(values, 99), abs=1e-6)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "diagrams" / "scenarios").glob("*.yaml")), ids=lambda p: p.stem)
+def test_the_idle_follower_stops_its_clock_after_its_answer_and_short_of_the_next_sample(path):
+    from diagrams.hil import answer_lead_s, idle_lead_s, over_lcm
+
+    config = over_lcm(load_scenario(str(path)))
+    idle = idle_lead_s(config)
+    # past the command's publication (the answer), before the next sample can be stamped:
+    # the next sample's events never run before it has arrived
+    assert answer_lead_s(config) < idle < config.sensor.period_s
