@@ -35,7 +35,28 @@ def render_dot(dot_path: Path, fmt: str, out_path: Path) -> None:
                    capture_output=True)
 
 
-def export_diagram(config, out_dir, max_depth: int = 2, loggers: bool = False) -> dict:
+# The edges' colours in Drake's Graphviz of a diagram opened to depth 2.
+EDGE_LEGEND = ("Edges: black, a signal between blocks; blue, from the Follower's exported input ports to "
+               "its blocks; green, from its blocks to its exported output ports")
+
+
+def diagram_caption(config, diagram) -> str:
+    """What the picture shows: the scenario, the world's blocks around the Follower, the edges."""
+    world = [system.get_name() for system in diagram.GetSystems() if system.get_name() != "Follower"]
+    return (f"The follow diagram of scenario {config.name}: the world ({', '.join(world)}) around the "
+            f"Follower diagram\n{EDGE_LEGEND}")
+
+
+def with_caption(dot: str, caption: str) -> str:
+    """The DOT text with `caption` under the graph (set last, so that no cluster inherits it)."""
+    dot = dot.rstrip()
+    if not dot.endswith("}"):
+        raise ValueError("not a DOT graph")
+    caption = caption.replace('"', "'")
+    return dot[:-1] + f'labelloc=b;\nfontsize=16;\nlabel="{caption}";\n}}\n'
+
+
+def export_diagram(config, out_dir, max_depth: int = 2, loggers: bool = False, caption: str = None) -> dict:
     """Builds the scenario's follow diagram and writes diagram.dot, .svg and .png.
 
     Args:
@@ -43,6 +64,7 @@ def export_diagram(config, out_dir, max_depth: int = 2, loggers: bool = False) -
         out_dir: the folder to write into.
         max_depth: Graphviz depth of subsystems shown (2: the follower diagram opened).
         loggers: include the signal loggers (many boxes; off for a readable picture).
+        caption: the text under the picture (None: `diagram_caption`; "" for none).
 
     Returns:
         {"dot": path, "svg": path, "png": path}.
@@ -52,6 +74,9 @@ def export_diagram(config, out_dir, max_depth: int = 2, loggers: bool = False) -
     out_dir = Path(out_dir)
     diagram, _ = build_follow_diagram(config, log=loggers)
     dot = diagram.GetGraphvizString(max_depth=max_depth)
+    caption = diagram_caption(config, diagram) if caption is None else caption
+    if caption:
+        dot = with_caption(dot, caption)
     paths = {fmt: out_dir / f"diagram.{fmt}" for fmt in ("dot", "svg", "png")}
     paths["dot"].write_text(dot)
     render_dot(paths["dot"], "svg", paths["svg"])

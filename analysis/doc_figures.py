@@ -135,24 +135,13 @@ def salsa_figure(out: Path, salsa_dir: Path):
     print("salsa04_replay.png" if made else "salsa04_replay.png skipped (no Chromium)")
 
 
-DIAGRAM_CAPTION = ("The follow diagram of scenario sim-velocity: the simulated world (WaltzLeader; MocapSensor, "
-                   "the mocap sensor, with its noise source; Omnibase) around the Follower diagram\\n"
-                   "Edges: black, a signal between blocks; blue, from the Follower's exported input ports to "
-                   "its blocks; green, from its blocks to its exported output ports")
-
-
 def diagram_figure(out: Path):
-    from analysis.diagram_export import export_diagram, render_dot
+    from analysis.diagram_export import export_diagram
 
     with tempfile.TemporaryDirectory() as tmp:
         paths = export_diagram(load_scenario("sim-velocity"), tmp)
-        dot = paths["dot"].read_text().rstrip()
-        assert dot.endswith("}")
-        # The caption last, so that no cluster inherits it.
-        dot = dot[:-1] + f'labelloc=b;\nfontsize=16;\nlabel="{DIAGRAM_CAPTION}";\n}}\n'
-        paths["dot"].write_text(dot)
         for fmt in ("png", "svg"):
-            render_dot(paths["dot"], fmt, out / f"follow_diagram.{fmt}")
+            shutil.copy(paths[fmt], out / f"follow_diagram.{fmt}")
     print("follow_diagram.png, follow_diagram.svg")
 
 

@@ -21,4 +21,6 @@ def test_pbdr_diagram_writes_dot_svg_png_naming_all_five_blocks(tmp_path, scenar
     for port in ("predicted_target", "robot_pose", "command", "measured_waist_pose"):
         assert port in dot and port in svg, port
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    # the caption under the picture names the scenario and says what the edges' colours mean
+    assert f"The follow diagram of scenario {scenario}: the world (" in dot and "Edges: black" in svg
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
