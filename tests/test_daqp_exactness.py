@@ -1,0 +1,111 @@
+"""The DAQP path's commands over whole 60 s closed loops, against an independent certificate
+of optimality and against a second solver.
+
+The QP of each step is strictly convex (the Hessian is positive definite), so a point that is
+feasible and satisfies the KKT conditions with multipliers of the right signs is its unique
+minimiser. The certificate is computed here without DAQP: the rows active at DAQP's point,
+then the multipliers fitted by bounded least squares (scipy's BVLS; lower-bound rows <= 0,
+upper-bound rows >= 0), and the stationarity residual that remains.
+
+Clarabel (interior point, its tolerances at 1e-12, equilibration off: with it on, Clarabel
+stops "AlmostSolved" 3e-4 m/s^2 off on ill-conditioned acceleration steps and Drake reports
+that as a success) is the second solver. It agrees with DAQP to 1e-8 on almost every step;
+on the few where it does not (at most 1e-6), its own point is the less optimal one.
+"""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import lsq_linear
+
+from analysis.bench import record_inputs, scenario_for
+from diagrams import params
+from systems.mpc import FollowerMpc
+from systems.qp_backends import DaqpBackend, ProgramVectors
+
+ACTIVE_TOL = 1e-9  # a row within this (relative) of a bound is active
+
+
+def kkt_certificate(H, h, A, lo, up, x):
+    """(primal violation, stationarity residual relative to max|h|) of x for
+    min 0.5 x'Hx + h'x s.t. lo <= A x <= up, with the multipliers of the rows active at x
+    fitted under their sign constraints."""
+    ax = A @ x
+    at_lo = np.isfinite(lo) & (np.abs(ax - lo) <= ACTIVE_TOL * np.maximum(1.0, np.abs(lo)))
+    at_up = np.isfinite(up) & (np.abs(ax - up) <= ACTIVE_TOL * np.maximum(1.0, np.abs(up)))
+    violation = max(float(np.max(lo - ax)), float(np.max(ax - up)), 0.0)
+    gradient = H @ x + h
+    active = np.flatnonzero(at_lo | at_up)
+    if active.size == 0:
+        return violation, float(np.max(np.abs(gradient))) / max(1.0, float(np.max(np.abs(h))))
+    # stationarity H x + h + A_a' lam = 0: a row at its lower bound has lam <= 0, one at its
+    # upper bound lam >= 0, an equality row (both) either sign
+    both = at_lo[active] & at_up[active]
+    lower = np.where(at_lo[active] | both, -np.inf, 0.0)
+    upper = np.where(at_up[active] | both, np.inf, 0.0)
+    fit = lsq_linear(A[active].T, -gradient, bounds=(lower, upper), method="bvls", tol=1e-15)
+    residual = float(np.max(np.abs(gradient + A[active].T @ fit.x)))
+    return violation, residual / max(1.0, float(np.max(np.abs(h))))
+
+
+def test_the_certificate_rejects_a_point_off_the_optimum():
+    # min 0.5 |x|^2 - x_0 s.t. x_0 <= 0.5: the optimum is (0.5, 0); (0.4, 0) is feasible but
+    # not optimal (no active row, the gradient is not zero)
+    H, h, A = np.eye(2), np.array([-1.0, 0.0]), np.array([[1.0, 0.0]])
+    lo, up = np.array([-np.inf]), np.array([0.5])
+    assert kkt_certificate(H, h, A, lo, up, np.array([0.5, 0.0])) == (0.0, 0.0)
+    assert kkt_certificate(H, h, A, lo, up, np.array([0.4, 0.0]))[1] > 0.5
+    # the same point against a lower bound x_0 >= 0.5 (optimum x_0 = 1): the row is active but
+    # its multiplier would have the wrong sign
+    assert kkt_certificate(H, h, A, np.array([0.5]), np.array([np.inf]), np.array([0.5, 0.0]))[1] > 0.4
+
+
+def _clarabel(H, h, A, lo, up):
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
+    settings.tol_ktratio = 1e-10
+    settings.max_iter = 500
+    settings.equilibrate_enable = False
+    settings.presolve_enable = False
+    upper, lower = np.isfinite(up), np.isfinite(lo)
+    rows = sp.csc_matrix(np.vstack([A[upper], -A[lower]]))
+    b = np.concatenate([up[upper], -lo[lower]])
+    out = clarabel.DefaultSolver(sp.csc_matrix(np.triu(H)), np.array(h), rows, b,
+                                 [clarabel.NonnegativeConeT(len(b))], settings).solve()
+    return str(out.status), np.array(out.x)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
+def test_daqp_is_the_exact_optimum_on_every_step_of_a_60_s_closed_loop(kind):
+    pytest.importorskip("clarabel")
+    config = scenario_for(kind, 10, "daqp", 60.0)
+    inputs = record_inputs(config)
+    assert len(inputs) >= 5800
+    p = params.controller_params(config)
+    loader = FollowerMpc(p)
+    vectors = ProgramVectors(loader.program)
+    H, A = vectors.P, vectors.A
+    daqp = DaqpBackend.from_program(FollowerMpc(p).program)
+    worst_violation = worst_residual = 0.0
+    apart = []
+    for step in inputs:
+        h, lo, up = (np.array(v) for v in loader.qp_vectors(*step))
+        got = daqp.solve(h, lo, up)
+        assert got.solved
+        violation, residual = kkt_certificate(H, h, A, lo, up, got.x)
+        worst_violation, worst_residual = max(worst_violation, violation), max(worst_residual, residual)
+        status, x = _clarabel(H, h, A, lo, up)
+        assert status == "Solved"
+        gap = float(np.max(np.abs(x[:3] - got.x[:3])))
+        if gap > 1e-8:
+            apart.append(gap)
+            # Clarabel's point is feasible to its tolerance and no better than DAQP's
+            f = lambda z: 0.5 * z @ H @ z + h @ z  # noqa: E731
+            assert f(x) >= f(got.x) - 1e-12 * max(1.0, abs(f(got.x)))
+    assert worst_violation <= 1e-9 and worst_residual <= 1e-9, (worst_violation, worst_residual)
+    # Clarabel: equal to 1e-8 on 98% of the steps, never more than 1e-6 apart
+    assert len(apart) <= 0.02 * len(inputs) and max(apart, default=0.0) <= 1e-6, (len(apart), max(apart, default=0))
