@@ -7,6 +7,8 @@ Prints Markdown:
 - eigenvalues: the closed loop of the unconstrained MPC (its explicit linear gain, found by
   probing the QP's affine cost, `systems.mpc_qp.AffineUpdate`) on one axis of the
   tracking error, resting target, both levels, both profiles;
+- the robust bandwidth per period: the robust profile at 10 ms and 28 ms, both levels, its
+  bandwidth as configured and capped per period (`systems.mpc_qp.robust_bandwidth`);
 - recovery region: the initial (error, velocity) pairs, one axis, resting target, ideal base
   (p += u dt, or the double integrator at the acceleration level), from which each profile is
   below 1 cm for good within 2 s: the largest initial error recovered at each initial velocity;
@@ -32,8 +34,8 @@ import numpy as np
 from analysis.metrics import first_time_below, time_to_threshold
 from diagrams.params import controller_params
 from diagrams.scenario import load_scenario
-from systems.mpc import FollowerMpc
-from systems.mpc_qp import AffineUpdate
+from systems.mpc import FollowerMpc, build_qp
+from systems.mpc_qp import AffineUpdate, MpcQp
 from systems.omnibase import ACCELERATION_COMMAND
 
 PROFILES = ("paper", "robust")
@@ -46,11 +48,12 @@ def params_of(scenario: str, profile: str, overrides=()):
     return controller_params(load_scenario(scenario, [f"controller.profile={profile}", *overrides]))
 
 
-def closed_loop_matrix(params) -> np.ndarray:
+def closed_loop_matrix(params, qp=None) -> np.ndarray:
     """One axis (x) of the unconstrained MPC in closed loop with the ideal base, resting target
     at 0: the state (p, u_{k-1}) at the velocity level, (p, v, u_{k-1}) at the acceleration
-    level; the command u_k = first block of -hessian^-1 h, h from `AffineUpdate`."""
-    g_p, g_v, g_u1 = explicit_gain(params)
+    level; the command u_k = first block of -hessian^-1 h, h from `AffineUpdate` (of `qp`
+    if given, else of the controller's own QP)."""
+    g_p, g_v, g_u1 = explicit_gain(params, qp)
     dt = params.dt
     if params.kind.startswith("acceleration"):
         # p+ = p + dt v + dt^2/2 u, v+ = v + dt u, u1+ = u (u = g_p p + g_v v + g_u1 u1).
@@ -64,20 +67,21 @@ def closed_loop_matrix(params) -> np.ndarray:
     return A + np.outer(B, k)
 
 
-def explicit_gain(params):
+def explicit_gain(params, qp=None):
     """(g_p, g_v, g_u1): one axis of the unconstrained MPC's first command,
-    u_k = g_p (p - target) + g_v v + g_u1 u_{k-1} (resting target)."""
-    mpc = FollowerMpc(dataclasses.replace(params, faults=()))
-    qp = mpc.qp
+    u_k = g_p (p - target) + g_v v + g_u1 u_{k-1} (resting target), of `qp` if given, else
+    of the controller's own QP."""
+    if qp is None:
+        qp = FollowerMpc(dataclasses.replace(params, faults=())).qp
     gain = -np.linalg.inv(qp.hessian)[0] @ AffineUpdate.of(qp).H_state
     return gain[0], gain[3], gain[6]
 
 
-def delay_margin_steps(params, max_steps: int = 100) -> int:
+def delay_margin_steps(params, max_steps: int = 100, qp=None) -> int:
     """The largest pose-measurement delay (whole periods) with which the unconstrained loop
     stays stable (spectral radius < 1): u_k = g_p p_{k-d} + g_v v_k + g_u1 u_{k-1}; the
     acceleration level's v is the controller's own integrated reference (not delayed)."""
-    g_p, g_v, g_u1 = explicit_gain(params)
+    g_p, g_v, g_u1 = explicit_gain(params, qp)
     dt = params.dt
     acc = params.kind.startswith("acceleration")
     last = 0
@@ -167,9 +171,80 @@ def eigen_table():
             text = ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" if abs(z.imag) > 1e-9 else f"{z.real:.4f}" for z in eig)
             stable = np.abs(eig).max() < 1.0 - 1e-9
             margin = f"{1000 * delay_margin_steps(params) * params.dt:.0f}" if stable else "unstable (not < 1)"
-            omega = f"{params.bandwidth_rad_s:g}" if profile == "robust" else "-"
+            omega = f"{build_qp(params).bandwidth_rad_s:g}" if profile == "robust" else "-"
             lines.append(f"| {kind} | {profile} | {omega} | {text} | {np.abs(eig).max():.4f} | {margin} |")
     return "\n".join(lines)
+
+
+# The shipped designs per level and period: (level, period label, scenario).
+PERIODS = (("velocity", "10 ms", "sim-velocity"), ("velocity", "28 ms", "experiment-velocity"),
+           ("acceleration", "10 ms", "sim-acceleration"), ("acceleration", "28 ms", "experiment-acceleration"))
+
+
+def uncapped_qp(params) -> MpcQp:
+    """The controller's QP with the robust bandwidth as configured, not capped per period
+    (`systems.mpc_qp.robust_bandwidth`): the design before the cap."""
+    qp = build_qp(params)
+    return MpcQp(qp.command_kind, qp.N, qp.dt, qp.bounds, weight_scale=params.weight_scale,
+                 accel_cost=params.accel_cost, weight_decay=params.weight_decay, profile=params.profile,
+                 bandwidth_rad_s=params.bandwidth_rad_s, braking_fraction=params.braking_fraction,
+                 extra_cost=params.force_cost, per_period_bandwidth=False)
+
+
+def _eig_text(eig):
+    return ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" if abs(z.imag) > 1e-9 else f"{z.real:.4f}" for z in eig)
+
+
+def period_table():
+    """The robust profile at both periods and levels, its bandwidth as configured (before the
+    per-period cap) and as the MPC uses it: the unconstrained loop's eigenvalues from the
+    explicit gain, and the spectral radius with 1 and 2 periods of delay on the whole
+    tracking-error state (`late_state_radius`, the cap's criterion)."""
+    lines = ["| level | period | bandwidth | omega [rad/s] | omega dt | closed-loop eigenvalues (explicit gain, one axis) "
+             "| max modulus | spectral radius, whole state 1 / 2 periods late | delay margin (pose) [ms] |",
+             "| --- | --- | --- | ---: | ---: | --- | ---: | ---: | ---: |"]
+    for kind, period, scenario in PERIODS:
+        params = params_of(scenario, "robust")
+        for label, qp in (("as configured (before)", uncapped_qp(params)), ("per period (after)", build_qp(params))):
+            eig = np.linalg.eigvals(closed_loop_matrix(params, qp))
+            eig = eig[np.argsort(-np.abs(eig))]
+            w = qp.bandwidth_rad_s
+            late = " / ".join(f"{late_state_radius(params, qp, d):.3f}" for d in (1, 2))
+            stable = np.abs(eig).max() < 1.0 - 1e-9
+            margin = f"{1000 * delay_margin_steps(params, qp=qp) * qp.dt:.0f}" if stable else "unstable"
+            lines.append(f"| {kind} | {period} ({scenario}) | {label} | {w:.2f} | {w * qp.dt:.3f} | {_eig_text(eig)} "
+                         f"| {np.abs(eig).max():.4f} | {late} | {margin} |")
+    return "\n".join(lines)
+
+
+def late_state_radius(params, qp, delay_periods: int) -> float:
+    """Spectral radius of the unconstrained loop of `closed_loop_matrix` when the explicit
+    gain acts on the state (p, and v at the acceleration level) of `delay_periods` periods
+    before (u_{k-1} is the controller's own, not delayed): the per-period cap's criterion
+    (`systems.mpc_qp.max_bandwidth_period_product`) on the MPC as built, its other cost terms
+    (accel_cost) included."""
+    g_p, g_v, g_u1 = explicit_gain(params, qp)
+    dt, d = params.dt, int(delay_periods)
+    acc = params.kind.startswith("acceleration")
+    n_x = 2 if acc else 1
+    n = n_x * (d + 1) + 1  # x_k, .., x_{k-d}, u_{k-1}
+    k = np.zeros(n)
+    k[n_x * d] = g_p
+    if acc:
+        k[n_x * d + 1] = g_v
+    k[-1] = g_u1
+    M = np.zeros((n, n))
+    if acc:
+        M[0, 0], M[0, 1], M[1, 1] = 1.0, dt, 1.0
+        M[0] += 0.5 * dt * dt * k
+        M[1] += dt * k
+    else:
+        M[0, 0] = 1.0
+        M[0] += dt * k
+    for j in range(1, d + 1):
+        M[n_x * j:n_x * (j + 1), n_x * (j - 1):n_x * j] = np.eye(n_x)
+    M[-1] = k
+    return float(np.abs(np.linalg.eigvals(M)).max())
 
 
 REGION_ERRORS = np.array([0.05, 0.1, 0.2, 0.3, 0.4, 0.6, 0.8, 1.0, 1.2, 1.5])
@@ -313,6 +388,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     print("### Closed-loop eigenvalues of the unconstrained MPC\n")
     print(eigen_table())
+    print("\n### The robust bandwidth per period\n")
+    print(period_table())
     regions = {}
     if not args.no_region:
         for kind, scenario in LEVELS:

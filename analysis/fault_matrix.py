@@ -2,6 +2,7 @@
 
     .venv/bin/python -m analysis.fault_matrix [--duration 14] [--seed 0] [--only KIND ...] [--set K=V]
     .venv/bin/python -m analysis.fault_matrix --starts 3 4.5 6 7 8 9.5 11   # onset-time sweep
+    .venv/bin/python -m analysis.fault_matrix --scenario experiment-velocity ...  # one scenario's faults
 
 Measurement-level faults run on `sim-velocity` (mocap), scan-level ones on
 `experiment-velocity` (lrf_scan); the fault sits in the middle of the run. Each faulted run
@@ -250,6 +251,8 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=14.0, help="seconds per run (fault in the middle)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="+", default=None, help="fault kinds to run")
+    p.add_argument("--scenario", nargs="+", default=None, choices=(SIM, EXP),
+                   help="only the faults of these scenarios (default: both)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="scenario override for every run (e.g. controller.weight_decay=1.0)")
     p.add_argument("--starts", type=float, nargs="+", default=None,
@@ -258,11 +261,13 @@ def main(argv=None) -> int:
     started = time.perf_counter()
     duration = args.duration if args.duration != 14.0 else 16.0
     if args.starts:
-        cases = [c for c in CASES if not args.only or c.fault.kind in args.only]
+        cases = [c for c in CASES if (not args.only or c.fault.kind in args.only)
+                 and (not args.scenario or c.scenario in args.scenario)]
         rows = start_sweep(cases, args.starts, duration, args.seed, args.overrides)
         print(markdown_starts(rows))
     else:
-        rows = fault_matrix(args.duration, args.seed, args.only, overrides=args.overrides)
+        cases = [c for c in CASES if not args.scenario or c.scenario in args.scenario]
+        rows = fault_matrix(args.duration, args.seed, args.only, cases=cases, overrides=args.overrides)
         print(markdown(rows))
     runs = duration if args.starts else args.duration
     print(f"\n{len(rows)} faults, {runs:g} s runs, seed {args.seed}, "

@@ -53,6 +53,7 @@ degrees.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -376,6 +377,68 @@ def robust_input_weight(command_kind: str, q: float, bandwidth_rad_s: float) -> 
     return float(q) / float(bandwidth_rad_s) ** (2 * order)
 
 
+# The robust profile's loop must stay stable with this many periods of delay on its whole state
+# (`max_bandwidth_period_product`).
+ROBUST_DELAY_MARGIN_PERIODS = 2
+
+
+def delayed_loop_spectral_radius(command_kind: str, omega_dt: float, delay_periods: int) -> float:
+    """Spectral radius of one axis of the robust profile's unconstrained loop (the LQR of
+    `riccati_terminal_cost` for the bandwidth omega) when its command acts on the tracking-error
+    state of `delay_periods` periods before: x_{k+1} = A_e x_k - B_e K x_{k-d}.
+
+    Time is measured in periods (dt = 1): the error model, scaled by dt (position, velocity
+    dt, input dt^order), has the same gain for the same omega dt, so the result depends on
+    omega dt alone."""
+    order = 1 if command_kind == VELOCITY_COMMAND else 2
+    A, B = tracking_error_model(command_kind, 1.0)
+    _, K = riccati_terminal_cost(command_kind, 1.0, 1.0, 1.0 / float(omega_dt) ** (2 * order))
+    n, d = A.shape[0], int(delay_periods)
+    M = np.zeros((n * (d + 1), n * (d + 1)))
+    M[:n, :n] = A
+    M[:n, n * d:n * (d + 1)] -= B @ K
+    for j in range(1, d + 1):  # the delay line x_{k-1}, .., x_{k-d}
+        M[n * j:n * (j + 1), n * (j - 1):n * j] = np.eye(n)
+    return float(np.abs(np.linalg.eigvals(M)).max())
+
+
+@functools.lru_cache(maxsize=None)
+def max_bandwidth_period_product(command_kind: str,
+                                 delay_periods: int = ROBUST_DELAY_MARGIN_PERIODS) -> float:
+    """The largest omega dt whose robust loop is still stable with `delay_periods` periods of
+    unmodelled delay on its whole state (`delayed_loop_spectral_radius` = 1, by bisection).
+
+    Why a cap per period (docs/CONTROL.md, section 2): a sampled loop has a delay of its own
+    of about one period (the sample its estimate starts from is up to a period old when the
+    command is computed, and the command is held for a period), which the LQR design does
+    not see; a bandwidth chosen in rad/s for one period is too fast for a longer one. Keeping
+    the loop stable with twice that delay (the delay margin's analogue of a gain margin of 2)
+    leaves as much again for what the model leaves out (servo lag, latency). Acceleration
+    level: omega dt <= 0.332 (a slower loop would not decay faster: with one period of delay
+    the decay is fastest at omega dt = 0.29, tests/test_robust_profile.py); velocity level:
+    omega dt <= 1.0.
+    """
+    lo, hi = 1e-3, 4.0
+    if delayed_loop_spectral_radius(command_kind, hi, delay_periods) < 1.0:
+        return hi
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if delayed_loop_spectral_radius(command_kind, mid, delay_periods) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def robust_bandwidth(command_kind: str, dt: float, bandwidth_rad_s: float) -> float:
+    """The robust profile's bandwidth at the period dt: the configured one (designed for the
+    10 ms period, docs/CONTROL.md), capped at `max_bandwidth_period_product` / dt. At 10 ms
+    neither level's cap binds (33 rad/s against 29.4 at the acceleration level); at the
+    experiments' 28 ms the acceleration level's 29.4 rad/s (omega dt 0.82, unstable with a
+    single period of delay) becomes 11.9 rad/s."""
+    return min(float(bandwidth_rad_s), max_bandwidth_period_product(command_kind) / float(dt))
+
+
 def riccati_terminal_cost(command_kind: str, dt: float, q: float, r: float,
                           tol: float = 1e-13, max_iter: int = 200000):
     """(P, K): the stabilizing solution of the discrete algebraic Riccati equation of one
@@ -497,6 +560,7 @@ class RobustCost:
 
     @staticmethod
     def of(command_kind: str, N: int, dt: float, q: float, bandwidth_rad_s: float) -> "RobustCost":
+        """The cost for the bandwidth as given (`MpcQp` passes `robust_bandwidth`'s)."""
         R = robust_input_weight(command_kind, q, bandwidth_rad_s)
         P, K = riccati_terminal_cost(command_kind, dt, q, R)
         C1 = prediction_matrix(command_kind, N, dt)[::3, ::3]
@@ -601,15 +665,19 @@ class MpcQp(CommandBounds):
         bounds: `KinematicBounds` in SI units.
         weights: W (3N x 3N), default `default_weights(N, weight_scale)`.
         accel_cost: Sect. VII weight (module docstring).
+        profile: "paper" or "robust"; bandwidth_rad_s, braking_fraction: the robust profile's
+            (the bandwidth capped per period unless per_period_bandwidth is False).
 
-    Attributes (constant): C, W, W_tilde (= C^T W C), hessian (W_tilde plus the accel_cost
-    part), A (rows x 3N), row_names (one tag per row: "vel", "acc" or "jerk").
+    Attributes (constant): bandwidth_rad_s (the robust profile's, after the cap; None for
+    paper), C, W, W_tilde (= C^T W C), hessian (W_tilde plus the accel_cost part), A (rows x
+    3N), row_names (one tag per row: "vel", "acc" or "jerk").
     """
 
     def __init__(self, command_kind: str, N: int, dt: float, bounds: KinematicBounds,
                  weights=None, weight_scale: float = 20.0, accel_cost: float = 0.0,
                  weight_decay: float = 2.0, profile: str = "paper",
-                 bandwidth_rad_s: float = 7.85, braking_fraction: float = 0.5, extra_cost=None):
+                 bandwidth_rad_s: float = 7.85, braking_fraction: float = 0.5, extra_cost=None,
+                 per_period_bandwidth: bool = True):
         super().__init__(command_kind, dt, bounds)
         # An extra quadratic term of constant Hessian (e.g. `systems.hold_cost.ForceCost`):
         # extra_cost.hessian() added to the Hessian, extra_cost.linear(pbar_h, p_r, v_r) to h.
@@ -624,7 +692,14 @@ class MpcQp(CommandBounds):
         # The robust profile (docs/CONTROL.md): the finite-horizon LQR cost of the tracking
         # error (even weights q = weight_scale, the Riccati terminal cost, an input weight
         # from the bandwidth), and the braking constraint (`braking_velocity_limits`).
-        self.robust = (RobustCost.of(command_kind, self.N, self.dt, weight_scale, bandwidth_rad_s)
+        # The bandwidth is capped per period (`robust_bandwidth`): `bandwidth_rad_s` is the
+        # one actually designed for (per_period_bandwidth False: the configured one as it is,
+        # for the analysis of what the cap changes).
+        self.bandwidth_rad_s = None
+        if profile == "robust":
+            self.bandwidth_rad_s = (robust_bandwidth(command_kind, self.dt, bandwidth_rad_s)
+                                    if per_period_bandwidth else float(bandwidth_rad_s))
+        self.robust = (RobustCost.of(command_kind, self.N, self.dt, weight_scale, self.bandwidth_rad_s)
                        if profile == "robust" else None)
         if self.robust is not None:
             self.W = np.diag(np.repeat(np.full(self.N, float(weight_scale)), 3))

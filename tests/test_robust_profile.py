@@ -11,8 +11,8 @@ import scipy.linalg
 from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from systems.mpc import FollowerMpc
-from systems.mpc_qp import (KinematicBounds, MpcQp, riccati_terminal_cost, robust_input_weight,
-                            tracking_error_model)
+from systems.mpc_qp import (KinematicBounds, MpcQp, max_bandwidth_period_product, riccati_terminal_cost,
+                            robust_bandwidth, robust_input_weight, tracking_error_model)
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND
 
 DT, N = 0.01, 10
@@ -312,3 +312,80 @@ def test_loaded_velocity_rows_are_the_bounds_intersected_with_the_braking_limits
         np.testing.assert_allclose(up[:n], np.minimum(r_up[:n], np.maximum(b_up, r_lo[:n])), atol=tol)
         np.testing.assert_allclose(lo[:n], np.maximum(r_lo[:n], np.minimum(b_lo, r_up[:n])), atol=tol)
         assert np.any(up[:n] < r_up[:n] - 1e-3) or np.any(lo[:n] > r_lo[:n] + 1e-3)
+
+
+def _scipy_delayed_radius(kind, dt, omega, delay_periods, q=20.0):
+    """Spectral radius of one axis of the LQR loop (scipy's DARE at the real period dt) whose
+    command acts on the tracking-error state `delay_periods` periods old."""
+    r = robust_input_weight(kind, q, omega)
+    A, B = tracking_error_model(kind, dt)
+    Q = np.zeros_like(A)
+    Q[0, 0] = q
+    P = scipy.linalg.solve_discrete_are(A, B, Q, np.array([[r]]))
+    K = np.linalg.solve(np.array([[r]]) + B.T @ P @ B, B.T @ P @ A)
+    n, d = A.shape[0], delay_periods
+    M = np.zeros((n * (d + 1), n * (d + 1)))
+    M[:n, :n] = A
+    M[:n, n * d:] -= B @ K
+    for j in range(1, d + 1):
+        M[n * j:n * (j + 1), n * (j - 1):n * j] = np.eye(n)
+    return np.abs(np.linalg.eigvals(M)).max()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("dt", [0.01, 0.028])
+def test_bandwidth_cap_is_where_two_periods_of_delay_destabilise(kind, dt):
+    """The per-period cap omega dt <= c: with scipy's LQR gain at the real period, the loop with
+    two periods of delay on its whole state is stable just below c / dt and unstable just
+    above (the criterion, independent of the dt-free bisection that found c)."""
+    c = max_bandwidth_period_product(kind)
+    assert _scipy_delayed_radius(kind, dt, 0.999 * c / dt, 2) < 1.0
+    assert _scipy_delayed_radius(kind, dt, 1.01 * c / dt, 2) > 1.0
+
+
+def test_bandwidth_cap_per_period():
+    """At 10 ms neither level's designed bandwidth is capped (the sim-* designs unchanged);
+    at the experiments' 28 ms the acceleration level's 29.4 rad/s is, and without the cap
+    its loop is unstable with a single period of delay (the sampled loop's own), while the
+    capped loop decays with it. With one period of delay the loop decays fastest near the
+    cap (within 15 %): a faster design only makes the real loop slower."""
+    acc, vel = ACCELERATION_COMMAND, VELOCITY_COMMAND
+    assert robust_bandwidth(acc, 0.01, 29.4) == 29.4
+    assert robust_bandwidth(vel, 0.01, 7.85) == robust_bandwidth(vel, 0.028, 7.85) == 7.85
+    capped = robust_bandwidth(acc, 0.028, 29.4)
+    assert capped < 29.4
+    assert _scipy_delayed_radius(acc, 0.028, 29.4, 1) > 1.0
+    assert _scipy_delayed_radius(acc, 0.028, capped, 1) < 0.8
+    grid = np.linspace(0.05, 0.8, 151)
+    best = grid[np.argmin([_scipy_delayed_radius(acc, 0.028, w / 0.028, 1) for w in grid])]
+    c = max_bandwidth_period_product(acc)
+    assert 0.85 * c <= best <= c
+
+
+def test_mpc_uses_the_capped_bandwidth_in_its_explicit_gain():
+    """The MPC's own explicit gain (analysis.control_report) at 28 ms, acceleration level
+    (experiment-acceleration): its unconstrained loop with two periods of whole-state delay is
+    (at most marginally) stable, that of the uncapped design is not even with one."""
+    from analysis.control_report import explicit_gain, params_of, uncapped_qp
+    from systems.mpc import build_qp
+
+    p = params_of("experiment-acceleration", "robust")
+
+    def radius(qp, d):
+        # state (x_k, .., x_{k-d}, u_{k-1}), x = (p, v); u_k = g (x_{k-d}) + g_u1 u_{k-1}
+        g_p, g_v, g_u1 = explicit_gain(p, qp)
+        A, B = tracking_error_model(ACCELERATION_COMMAND, p.dt)
+        n = 2 * (d + 1) + 1
+        k = np.zeros(n)
+        k[2 * d:2 * d + 2] = g_p, g_v
+        k[-1] = g_u1
+        M = np.zeros((n, n))
+        M[:2, :2] = A
+        M[:2] += B @ k[None, :]
+        for j in range(1, d + 1):
+            M[2 * j:2 * j + 2, 2 * j - 2:2 * j] = np.eye(2)
+        M[-1] = k
+        return np.abs(np.linalg.eigvals(M)).max()
+
+    assert radius(build_qp(p), 2) < 1.0 + 1e-6
+    assert radius(uncapped_qp(p), 1) > 1.0
