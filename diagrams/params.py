@@ -96,8 +96,13 @@ def estimator_params(config: ScenarioConfig, *, N: int = None, keep_baseline: bo
         N: predictor steps (default controller.N: what the MPC reads).
         keep_baseline: also predict the constant-velocity baseline (for Table II).
     """
+    settings = config.estimator
+    if config.controller.profile != "robust":
+        # The coasting limit is part of the robust follower: the paper's estimator (Sect. III)
+        # coasts on (4) without one, and the paper profile's runs stay as they were.
+        settings = dataclasses.replace(settings, coast_limit_s=math.inf)
     return EstimatorParams(
-        dancer=dataclasses.replace(config.dancer), settings=config.estimator,
+        dancer=dataclasses.replace(config.dancer), settings=settings,
         period_s=config.controller.dt, N=config.controller.N if N is None else int(N), d=config.controller.d,
         sensor_period_s=config.sensor.period_s, sensor_offset_s=config.sensor.offset_s,
         controller_delay_s=config.controller.offset_s - config.estimator.offset_s, keep_baseline=keep_baseline)

@@ -338,6 +338,9 @@ def validate(config: ScenarioConfig) -> None:
     ):
         if not (math.isfinite(value) and value >= 0):
             raise ScenarioError(f"{key} must be non-negative, got {value!r}")
+    limit = config.estimator.coast_limit_s
+    if not (isinstance(limit, (int, float)) and not isinstance(limit, bool) and limit > 0):  # NaN fails too
+        raise ScenarioError(f"estimator.coast_limit_s must be positive (.inf: no limit), got {limit!r}")
     if not config.leader.double_support_fraction < 1.0:
         raise ScenarioError("leader.double_support_fraction must be below 1")
     for key, offset, period in (

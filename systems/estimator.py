@@ -62,7 +62,7 @@ from systems import lipm
 from systems.differentiators import (FilteredDifferentiator, KalmanDifferentiator, PolynomialDifferentiator,
                                      as_floats)
 from systems.ekf import LipmEkf
-from systems.gating import GATE_SIZE, InnovationGate
+from systems.gating import COAST_LIMIT_S, GATE_SIZE, InnovationGate
 from systems.lipm import TH, THD, XD, YD, DancerParams, X, Y, unwrap_near_float
 from systems.phase import DETECTOR_ORDER, LEFT, PhaseDetector
 from systems.predictor import constant_velocity_rows, single_support_rows
@@ -138,6 +138,11 @@ class EstimatorConfig:
     # samples late; the foot moves < 0.3 mm in the first 10 ms), no gain with the rhythm.
     lift_off_displacement_m: float = 0.0
     offset_s: float = 0.001  # event offset after the sensor's sample
+    # With no accepted sample for this long the estimate stops coasting and holds, at rest
+    # (systems/gating.py: a leader at the gate's 3 m/s^2 is a 0.30 m step off the
+    # constant-velocity extrapolation after sqrt(2 * 0.30 / 3) = 0.45 s); .inf: no limit.
+    # Scenarios: with controller.profile robust only (diagrams/params.py).
+    coast_limit_s: float = COAST_LIMIT_S
     # "paper": N steps of (4) in single support, the dancer assumed to stay in it (Sect. III-B);
     # "phase_aware": (4) until the single support's expected end, then constant velocity
     # (an extension of this implementation, not the paper's).
@@ -254,7 +259,8 @@ class EstimatorCore:
         self.velocity_method = est.velocity_method
         self.waist_diff = waist_differentiator(est)
         self.compensate_latency = bool(est.compensate_latency)
-        self.gate = InnovationGate(float(self.R[0, 0]), self.dt, params.controller_delay_s, self.compensate_latency)
+        self.gate = InnovationGate(float(self.R[0, 0]), self.dt, params.controller_delay_s, self.compensate_latency,
+                                   est.coast_limit_s)
         self.lead_s = 0.0
         self.keep_baseline = bool(params.keep_baseline)
         self.layout = VectorLayout("EstimatorState", [
@@ -472,7 +478,13 @@ class EstimatorCore:
             x = [ds[0], v[0], ds[1], v[1], ds[2], v[2]]
         self._x = x
         lead = self.lead_s = gate.coasting_lead(t, new, flags[1] > 0.5)  # coast without a sample
-        rows, out = self._predict(single_support)  # the outputs, in OUTPUTS' order: predicted_target,
+        if gate.holding:  # past the coasting limit: a target at rest where the estimate was
+            x = self._x = gate.hold(x, lead)
+            flags[1] = 0.0  # the EKF re-enters from the measurements when they return
+            rows, out = [], []
+            constant_velocity_rows((x[X], x[Y], x[TH]), (0.0, 0.0, 0.0), self.dt, self.N, rows, out, self.d)
+        else:
+            rows, out = self._predict(single_support)  # the outputs, in OUTPUTS' order: predicted_target,
         th = x[TH]
         out += (x[X] + self.d * math.cos(th), x[Y] + self.d * math.sin(th), th)  # current_target,
         out += x  # estimated_state,

@@ -34,6 +34,19 @@ rejection) the prediction coasts: while the EKF runs its time update moves the e
 period each tick (model (4)), so the lead counts from the time the estimate refers to; otherwise
 the pose is the last accepted sample's and the lead (constant velocity) grows.
 
+Coasting limit: coasting extrapolates a motion nobody observes, and model (4) diverges (its
+unstable mode grows as e^(t sqrt(g / z_c)), 30x a second at z_c = 0.9 m), so after
+`coast_limit_s` without an accepted sample the gate *holds* (`holding`): the estimator
+replaces its estimate by `hold`'s, the pose the estimate had reached, with zero velocity, and
+predicts a target at rest there, so the robot brakes to rest near the last known place instead
+of chasing a runaway estimate. The default `COAST_LIMIT_S` is the time after which a leader
+accelerating at the gate's own bound `GATE_ACCEL` is a step length `COAST_STEP_M` away from a
+constant-velocity extrapolation, sqrt(2 COAST_STEP_M / GATE_ACCEL) = 0.45 s: beyond it the
+prediction may well be on another step of the dance. The first sample accepted while holding
+re-acquires the track at rest (`shift`: the history moved onto the sample, velocity zero), so
+the jump over the gap is not read as velocity, and takes the sensor's heading as it is (not
+re-resolved by pi: the leader may have turned by more than pi/2 since the last sample).
+
 Recovery bound (tests/test_faults.py checks it in closed loop): samples are accepted again at
 the first valid sample after a dropout (no state is reset), a spike shorter than
 `reacquire_time` is never accepted; the tracking error returns to its no-fault envelope within
@@ -70,16 +83,24 @@ FOOT_SPEED_MPS = 6.0
 REACQUIRE_MIN_SAMPLES = 3
 # After a fault ends, the tracking error is back within its no-fault envelope within this.
 RECOVERY_BOUND_S = 2.5
+# The coasting limit's default (module docstring): a leader at GATE_ACCEL is COAST_STEP_M (a
+# waltz step, the experiments' leader.step_length_m) off the constant-velocity extrapolation
+# after COAST_LIMIT_S.
+COAST_STEP_M = 0.30
+COAST_LIMIT_S = math.sqrt(2.0 * COAST_STEP_M / GATE_ACCEL)
 
 # last_seen_t: the last valid sample time seen (accepted or not); accepted_t: the last accepted
 # sample's time (-inf: none yet); estimate_t: the time the estimate refers to (coasting);
 # rejected: samples rejected so far; flips: headings re-resolved by pi so far; disagreed: finite
 # samples rejected on their innovation since the last accepted one; reacquired: re-acquisitions
 # (`shift`) so far; run_*: the sums of the disagreeing run's innovations for `fit_line` (h, h^2,
-# r and h r per axis x, y, heading).
+# r and h r per axis x, y, heading); holding: 0, or past the coasting limit (1: the hold pose
+# not yet taken, 2: hold_* hold it); holds: holds so far.
 RUN_FIELDS = ("run_h", "run_hh", "run_x", "run_y", "run_th", "run_hx", "run_hy", "run_hth")
+HOLD_FIELDS = ("holding", "hold_x", "hold_y", "hold_th", "holds")
 GateState = namedview("GateState", ("last_seen_t", "accepted_t", "estimate_t", "rejected", "flips", "disagreed",
-                                    "reacquired", *RUN_FIELDS))
+                                    "reacquired", *RUN_FIELDS, *HOLD_FIELDS))
+_HOLDING = 7 + len(RUN_FIELDS)  # index of "holding"
 GATE_SIZE = len(GateState.get_fields())
 
 _MAX_VELOCITY = tuple(float(v) for v in GATE_MAX_VELOCITY)
@@ -123,17 +144,23 @@ class InnovationGate:
         period_s: the estimator's period [s].
         controller_delay_s: from the estimator's tick to the controller's [s].
         compensate_latency: the lead includes that delay (`EstimatorConfig.compensate_latency`).
+        coast_limit_s: coasting limit [s] (module docstring; inf: coast without a limit).
     """
 
-    def __init__(self, r_xy: float, period_s: float, controller_delay_s: float, compensate_latency: bool):
+    def __init__(self, r_xy: float, period_s: float, controller_delay_s: float, compensate_latency: bool,
+                 coast_limit_s: float = COAST_LIMIT_S):
         self.r_xy = float(r_xy)
         self.period_s = float(period_s)
         self.controller_delay_s = float(controller_delay_s)
         self.compensate_latency = bool(compensate_latency)
+        self.coast_limit_s = float(coast_limit_s)
+        if not self.coast_limit_s > 0.0:
+            raise ValueError(f"coast_limit_s must be positive, got {coast_limit_s!r}")
         self.reset()
 
     def reset(self) -> None:
-        self._s = [-math.inf, -math.inf, 0.0, 0.0, 0.0, 0.0, 0.0] + [0.0] * len(RUN_FIELDS)  # GateState's fields
+        # GateState's fields
+        self._s = [-math.inf, -math.inf, 0.0, 0.0, 0.0, 0.0, 0.0] + [0.0] * (len(RUN_FIELDS) + len(HOLD_FIELDS))
         # the last `accept`'s re-acquisition ((a_x, a_y, a_th), (b_x, b_y, b_th)), or None: read
         # within the same estimator step, so not part of the state
         self.shift = None
@@ -179,6 +206,16 @@ class InnovationGate:
     def reacquired(self) -> int:
         return int(self._s[6])
 
+    @property
+    def holding(self) -> bool:
+        """Past the coasting limit without an accepted sample (set by `coasting_lead`)."""
+        return self._s[_HOLDING] > 0.0
+
+    @property
+    def holds(self) -> int:
+        """How often the coasting limit has been reached so far."""
+        return int(self._s[_HOLDING + 4])
+
     # -- the gate -------------------------------------------------------------------------
 
     def accept(self, status, waist_pose, feet, last_waist, waist_velocity, last_feet):
@@ -216,14 +253,16 @@ class InnovationGate:
         if not h > 0.0:
             g[3] += 1.0
             return False, waist_pose
-        v0, v1, v2 = waist_velocity
+        # holding (past the coasting limit): the leader is predicted at rest where last seen
+        v0, v1, v2 = waist_velocity if g[_HOLDING] == 0.0 else (0.0, 0.0, 0.0)
         m0, m1, m2 = _MAX_VELOCITY
         p0 = last_waist[0] + min(max(v0, -m0), m0) * h
         p1 = last_waist[1] + min(max(v1, -m1), m1) * h
         p2 = last_waist[2] + min(max(v2, -m2), m2) * h
-        # heading: the candidate + k pi nearest to the prediction
+        # heading: the candidate + k pi nearest to the prediction; holding, the sensor's own
+        # (after a long loss continuity says nothing: the leader may have turned by pi/2 or more)
         dth = wrap_angle_float(w2 - p2)
-        k = round(dth / math.pi)
+        k = round(dth / math.pi) if g[_HOLDING] == 0.0 else 0
         if k != 0:
             dth -= k * math.pi
             g[4] += 1.0
@@ -237,7 +276,15 @@ class InnovationGate:
             g[3] += 1.0
             self._disagree(h, rx, ry, dth)
             return False, waist_pose
-        if g[5] > 0.0:
+        if g[_HOLDING] > 0.0:
+            # the first sample after the coasting limit: the track starts again at rest there (the
+            # history moved onto the sample, whose jump over the gap is no velocity)
+            self.shift = ((rx, ry, 0.0), (-waist_velocity[0], -waist_velocity[1], 0.0))
+            g[_HOLDING] = 0.0
+            g[5] = 0.0
+            g[7:7 + len(RUN_FIELDS)] = [0.0] * len(RUN_FIELDS)
+            g[6] += 1.0
+        elif g[5] > 0.0:
             # accepted after disagreeing samples: outside the gate of one period, a re-acquisition
             dt = self.period_s
             if (d2 > CHI2_GATE * gate_variance(self.r_xy, dt)
@@ -248,9 +295,21 @@ class InnovationGate:
                 self.shift = (tuple(a for a, _ in fits), tuple(b for _, b in fits))
                 g[6] += 1.0
             g[5] = 0.0
-            g[7:] = [0.0] * len(RUN_FIELDS)
+            g[7:7 + len(RUN_FIELDS)] = [0.0] * len(RUN_FIELDS)
         g[1] = ts
         return True, [w0, w1, p2 + dth]
+
+    def hold(self, x, lead: float) -> list:
+        """While `holding`: the estimate (x, xdot, y, ydot, heading, heading rate) to use, at rest
+        at the hold pose. That is taken at the first holding tick from the estimate x as it
+        would have been predicted, its pose moved `lead` ahead at its velocity (where the
+        prediction the robot followed started), and kept until a sample is accepted."""
+        g = self._s
+        k = _HOLDING
+        if g[k] == 1.0:
+            g[k + 1], g[k + 2], g[k + 3] = x[0] + x[1] * lead, x[2] + x[3] * lead, x[4] + x[5] * lead
+            g[k] = 2.0
+        return [g[k + 1], 0.0, g[k + 2], 0.0, g[k + 3], 0.0]
 
     def _disagree(self, h: float, rx: float, ry: float, rth: float) -> None:
         """Adds a disagreeing sample's innovation (h after the last accepted sample) to the run."""
@@ -280,6 +339,9 @@ class InnovationGate:
             g[2] = g[1]
         else:
             g[2] += self.period_s
+        if not new and t - g[1] > self.coast_limit_s and g[_HOLDING] == 0.0 and math.isfinite(g[1]):
+            g[_HOLDING] = 1.0  # past the coasting limit: hold (`hold`)
+            g[_HOLDING + 4] += 1.0
         since = t - g[2]
         if self.compensate_latency:
             return max(0.0, since + self.controller_delay_s)

@@ -179,3 +179,61 @@ def test_spikes_gaps_and_small_errors_are_no_shift(what):
     assert out[-1][1]  # the track goes on
     if what == "spike":
         assert not any(ok for t, ok, _ in out if 0.2 - 1e-9 < t < 0.35 - 1e-9)
+
+
+def test_coast_limit_default_is_the_step_length_at_the_gate_acceleration():
+    """COAST_LIMIT_S: a leader accelerating at GATE_ACCEL from the extrapolated motion is
+    COAST_STEP_M off after it (x = a h^2 / 2)."""
+    h = gating.COAST_LIMIT_S
+    assert 0.5 * GATE_ACCEL * h * h == pytest.approx(gating.COAST_STEP_M, rel=1e-12)
+    assert 0.3 < h < 0.6  # longer than the fault matrix's 0.3 s dropout, shorter than a waltz step's swing
+
+
+def test_coasting_holds_after_the_limit_at_rest_and_reacquires_at_rest():
+    """No sample for longer than the limit: `holding` from the first tick past it (not before),
+    `hold` at the estimate moved `lead` ahead at its velocity with zero velocity, kept while
+    holding; the next accepted sample ends the hold with a shift that moves the track onto the
+    sample with zero velocity (the prediction at rest), heading taken as measured (no pi flip)."""
+    limit = 0.2
+    g = InnovationGate(R, DT, 0.001, False, coast_limit_s=limit)
+    g.accept([1.0, 0.0], [0.0, 0.0, 0.0], [0.0] * 4, None, [0.0] * 3, [0.0] * 4)
+    g.coasting_lead(0.0, True, False)
+    first = None
+    for k in range(1, 40):
+        t = k * DT
+        lead = g.coasting_lead(t, False, False)
+        if g.holding and first is None:
+            first = t
+            x = [1.0, 0.5, 2.0, -0.25, 0.3, 0.1]
+            held = g.hold(x, lead)
+            assert held == pytest.approx([1.0 + 0.5 * lead, 0.0, 2.0 - 0.25 * lead, 0.0, 0.3 + 0.1 * lead, 0.0])
+        elif g.holding:
+            assert g.hold([9.0] * 6, lead) == held  # kept, whatever the estimate does
+    assert first == pytest.approx(limit + DT) and g.holds == 1  # the first tick with t - 0 > limit
+    # a sample 1 s after the last, 1.1 m away, heading turned by 0.7 pi (continuity would flip it)
+    v = [0.4, -0.2, 0.5]
+    t = 1.0
+    ok, w = g.accept([1.0, t], [1.0, 0.5, 0.7 * math.pi], [0.0] * 4, [0.0, 0.0, 0.0], v, [0.0] * 4)
+    assert ok and not g.holding
+    assert w[2] == pytest.approx(0.7 * math.pi) and g.flips == 0
+    (ax, ay, _), (bx, by, _) = g.shift
+    # the translated track (last waist + a, velocity v + b) predicts the sample at rest
+    assert (ax + (v[0] + bx) * t, ay + (v[1] + by) * t) == pytest.approx((1.0, 0.5))
+    assert (v[0] + bx, v[1] + by) == pytest.approx((0.0, 0.0))
+    g.coasting_lead(t, True, False)
+    assert not g.holding
+
+
+def test_no_hold_with_samples_or_an_infinite_limit():
+    for limit in (gating.COAST_LIMIT_S, math.inf):
+        g = InnovationGate(R, DT, 0.001, False, coast_limit_s=limit)
+        g.accept([1.0, 0.0], [0.0, 0.0, 0.0], [0.0] * 4, None, [0.0] * 3, [0.0] * 4)
+        for k in range(1, 300):
+            t = k * DT
+            new = limit == gating.COAST_LIMIT_S and k % 20 == 0  # a sample every 0.2 s
+            if new:
+                assert g.accept([1.0, t], [0.0, 0.0, 0.0], [0.0] * 4, [0.0, 0.0, 0.0], [0.0] * 3, [0.0] * 4)[0]
+            g.coasting_lead(t, new, False)
+            assert not g.holding
+    with pytest.raises(ValueError):
+        InnovationGate(R, DT, 0.001, False, coast_limit_s=0.0)
