@@ -697,7 +697,10 @@ class DancerEstimator(LeafSystem):
         self._status_in = self.DeclareVectorInputPort("measurement_status", 2)
         self._core.reset()
         self._synced_version = -1  # see _update
-        self._synced = []
+        self._synced = b""
+        self._synced_outputs = []
+        self._packed = None
+        self._parts = []
         # The core's flat state vector cut into discrete state groups: one per output (read
         # out by a state output port: no Python callback per evaluation) and the rest before
         # them (the outputs are the layout's last groups, contiguous).
@@ -728,21 +731,26 @@ class DancerEstimator(LeafSystem):
         # new state goes (written in place, no set_value call).
         values = [discrete_state.get_mutable_value(g) for g in self._groups]
         # The core still holds what this block wrote last (same bytes in the context, no
-        # other use of the core since): loading it back would be a no-op, skip it.
-        if core.version != self._synced_version or any(
-                v.tobytes() != b for v, b in zip(values, self._synced)):
+        # other use of the core since): loading it back would be a no-op, skip it. The first
+        # group holds all but the outputs; an initialised core rewrites every output in
+        # `step` without reading them, so only before that are the outputs compared too.
+        if (core.version != self._synced_version or values[0].tobytes() != self._synced
+                or (not core.initialised
+                    and any(v.tobytes() != b for v, b in zip(values[1:], self._synced_outputs)))):
             for v, cut in zip(values, self._cuts):
                 self._vector[cut] = v
             core.load_state_vector(self._vector)
         core.step(context.get_time(), self._waist_in.Eval(context), self._feet_in.Eval(context),
                   self._status_in.Eval(context))
         s = core.packed_state()
-        synced = []
-        for v, cut in zip(values, self._cuts):
-            part = s[cut]
+        if s is not self._packed:  # the groups' views of the core's vector
+            self._packed = s
+            self._parts = [s[cut] for cut in self._cuts]
+        parts = self._parts
+        for v, part in zip(values, parts):
             v[:] = part
-            synced.append(part.tobytes())
-        self._synced = synced
+        self._synced = parts[0].tobytes()
+        self._synced_outputs = [] if core.initialised else [part.tobytes() for part in parts[1:]]
         self._synced_version = core.version
 
 

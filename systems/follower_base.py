@@ -215,7 +215,8 @@ class FollowerBase(LeafSystem):
             return EventStatus.Succeeded()
         u1 = command.copy()
         u2 = memory[U2].copy()
-        self._v_now[:] = memory[VREF]
+        if self._use_reference:
+            self._v_now[:] = memory[VREF]
         u, code, solve_ms, iterations, violated, active_set = self.compute(context, u1, u2, memory[STATE_SIZE:])
         memory[U2] = u1
         if self._acceleration:

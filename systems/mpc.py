@@ -22,7 +22,7 @@ from systems.follower_base import NO_ACTIVE_SET, ControllerParams, FollowerBase
 from systems.lipm import wrap_angle
 from systems.mpc_qp import AffineUpdate, MpcQp, predict_to_effect
 from systems.omnibase import command_kind_of_controller
-from systems.qp_backends import FailingBackend, ProgramVectors, QpBackend, backend_for
+from systems.qp_backends import FailingBackend, ProgramVectors, QpBackend, RowSlack, backend_for
 
 # FollowerMpc's own entries in the memory group, after STATE_SIZE: the last QP solution ubar
 # (3N) and how many of its commands have been applied since (1). On a failed solve the next
@@ -194,10 +194,16 @@ class FollowerMpc(FollowerBase):
         # matrix, so that h is a single product; lower and upper are the halves of one buffer
         # written by a single product too (a period's update is a few numpy calls).
         self._ts = np.zeros(n + 12)
+        self._ones_ts = np.ones(n + 12)  # a sum as a dot product (the finite test of `step`)
+        self._ones_u = np.ones(n)
         self._target = self._ts[:n]
         self._s = self._ts[n:]
+        # views of the target's headings and their differences (`_fill`)
+        self._th = self._target[2::3]
+        self._th_next, self._th_prev = self._th[1:], self._th[:-1]
         self._H_ts = np.ascontiguousarray(np.hstack([H_target, H_state]))
         self._dth = np.zeros(N)
+        self._dth_next = self._dth[1:]
         self._h = np.zeros(n)
         self._bounds0 = np.concatenate([maps.lower0 + backoff, maps.upper0 - backoff])
         self._B2 = np.ascontiguousarray(np.vstack([B_state, B_state]))
@@ -212,13 +218,11 @@ class FollowerMpc(FollowerBase):
         self._first_F2 = np.ascontiguousarray(np.vstack([first_map, first_map]))
         self._first_c2 = np.concatenate([maps.lower0[rows] / coef, maps.upper0[rows] / coef])
         self._first_buf = np.zeros(2 * len(rows))
-        self._first_view = self._first_buf.reshape(2, -1, 3)
-        # The active-set count (`count_active`): the rows' tolerance, and buffers for A ubar and
-        # the slacks to the lower and upper bounds.
-        self._A = np.ascontiguousarray(qp.A)
+        self._first_half = len(rows)  # lower ends first, then upper ends, each (types, 3 axes)
+        # The active-set count (`count_active`): the rows' tolerance, and the rows' slack
+        # (when the backend has not computed it).
         self._active_tol = ACTIVE_ROW_TOLERANCE * np.where(np.isfinite(half_width), np.abs(half_width), 0.0)
-        self._Ax = np.zeros(m)
-        self._slack = np.zeros((2, m))
+        self._rows = RowSlack(qp.A)
         self._solve_ms = 0.0  # the last step's solver call [ms] and active-set size
         self._active_set = NO_ACTIVE_SET
         self._program_stale = False
@@ -292,15 +296,13 @@ class FollowerMpc(FollowerBase):
         step fell back)."""
         return self._solve_ms, self._active_set
 
-    def count_active(self, ubar) -> int:
+    def count_active(self, ubar, slack=None) -> int:
         """How many rows of the loaded program (`step`, `qp_vectors`) are active at ubar: A_i
-        ubar within `ACTIVE_ROW_TOLERANCE` |b_i| of the lower or the upper bound, or beyond."""
-        Ax, slack = self._Ax, self._slack
-        np.dot(self._A, ubar, out=Ax)
-        np.subtract(Ax, self._lo, out=slack[0])
-        np.subtract(self._up, Ax, out=slack[1])
-        np.minimum(slack[0], slack[1], out=slack[0])
-        return int(np.count_nonzero(slack[0] <= self._active_tol))
+        ubar within `ACTIVE_ROW_TOLERANCE` |b_i| of the lower or the upper bound, or beyond.
+        `slack`: the rows' slack at ubar if already computed (`QpResult.slack`)."""
+        if slack is None:
+            slack = self._rows.at(ubar, self._lo, self._up)
+        return int(np.count_nonzero(slack <= self._active_tol))
 
     def step(self, target, pose, velocity, u1, u2, plan=None):
         """One period's command from its inputs: the update's code path after the port reads.
@@ -324,8 +326,8 @@ class FollowerMpc(FollowerBase):
         self._active_set = NO_ACTIVE_SET
         self._fill(target, pose, velocity, u1, u2)
         # One finite test for all inputs (side by side in one buffer): NaN and inf propagate
-        # into the sum.
-        if not math.isfinite(float(self._ts.sum())):
+        # into the sum (a dot product with ones: fewer instructions than a reduction).
+        if not math.isfinite(self._ts @ self._ones_ts):
             velocity = np.where(np.isfinite(velocity), velocity, 0.0)
             return self._brake(velocity, u1, u2, plan)
         self._products()
@@ -335,26 +337,28 @@ class FollowerMpc(FollowerBase):
         result = self._backend.solve(self._h, self._lo, self._up)
         self._solve_ms = (time.perf_counter() - started) * 1e3
         ubar = result.x
-        if not result.solved or not math.isfinite(float(ubar.sum())):
+        if not result.solved or not math.isfinite(ubar @ self._ones_u):
             return self._brake(velocity, u1, u2, plan)
-        # Interval of u_k: the rows of A that involve u_k alone (one per type and axis).
+        # Interval of u_k: the rows of A that involve u_k alone (one per type and axis); the
+        # three axes on Python floats (numpy calls cost more than the arithmetic here).
         lo0, up0 = self._first_interval()
-        gap = lo0 - up0
-        widest = gap.max()
+        gap = [a - b for a, b in zip(lo0, up0)]
+        widest = max(gap)
         if widest > BOUND_TOLERANCE:
             # A solver reporting success on an empty set of u_k: not to be trusted.
             return self._brake(velocity, u1, u2, plan)
         # Onto the interval, axis by axis; an interval empty by rounding (0 < gap <= the
         # tolerance): its midpoint, which misses each end by half the rounding.
-        u0 = np.minimum(np.maximum(ubar[:3], lo0), up0)
+        first = ubar[:3].tolist()
+        u0 = [min(max(x, a), b) for x, a, b in zip(first, lo0, up0)]
         if widest > 0.0:
-            u0 = np.where(gap > 0.0, 0.5 * (lo0 + up0), u0)
-        outside = float(np.abs(u0 - ubar[:3]).max())
-        self._active_set = self.count_active(ubar)
+            u0 = [0.5 * (a + b) if g > 0.0 else u for u, a, b, g in zip(u0, lo0, up0, gap)]
+        outside = max(abs(u - x) for u, x in zip(u0, first))
+        self._active_set = self.count_active(ubar, result.slack)
         if plan is not None:
             plan[:-1] = ubar
             plan[-1] = 1.0
-        return u0, 0, result.iterations, outside > BOUND_TOLERANCE
+        return np.array(u0), 0, result.iterations, outside > BOUND_TOLERANCE
 
     def _brake_rows(self, velocity, u1, u2):
         """The robust profile's braking constraint on the velocity rows (`MpcQp.braking_limits`),
@@ -369,13 +373,18 @@ class FollowerMpc(FollowerBase):
         """(lower, upper) of u_k under the true bounds for the inputs last loaded (`step`,
         `qp_vectors`): the rows of A that involve u_k alone, one per type and axis (the fast
         path of `MpcQp.first_command_interval`)."""
-        return self._first_interval()
+        lo0, up0 = self._first_interval()
+        return np.array(lo0), np.array(up0)
 
     def _first_interval(self):
-        np.dot(self._first_F2, self._s, out=self._first_buf)
-        self._first_buf += self._first_c2
-        view = self._first_view
-        return view[0].max(axis=0), view[1].min(axis=0)
+        """(lower, upper) of u_k, lists of 3 floats (`loaded_first_interval`)."""
+        buf = self._first_buf
+        np.dot(self._first_F2, self._s, out=buf)
+        buf += self._first_c2
+        ends = buf.tolist()
+        half = self._first_half
+        return ([max(ends[i:half:3]) for i in range(3)],
+                [min(ends[half + i::3]) for i in range(3)])
 
     def _brake(self, velocity, u1, u2, plan=None):
         qp = self._qp
@@ -408,11 +417,11 @@ class FollowerMpc(FollowerBase):
             # `mpc_qp.unwrap_headings` vectorized: the first heading next to the robot's, each
             # next one next to its predecessor (nothing to do when they already are, the
             # usual case).
-            th = t[2::3]
+            th = self._th
             d = self._dth
-            d[0] = th[0] - pose[2]
-            np.subtract(th[1:], th[:-1], out=d[1:])
-            if np.abs(d).max() >= np.pi:
+            np.subtract(self._th_next, self._th_prev, out=self._dth_next)
+            d[0] = t[2] - pose[2]
+            if max(map(abs, d.tolist())) >= math.pi:
                 np.cumsum(wrap_angle(d), out=th)
                 th += pose[2]
         np.concatenate((pose, velocity, u1, u2), out=self._s)

@@ -133,12 +133,15 @@ def quiet_c_stdout():
 @dataclasses.dataclass
 class QpResult:
     """One solve: the solution x (unclipped), whether the solver reports it solved, its
-    iterations (0: no solver call) and the wall time of the call [ms]."""
+    iterations (0: no solver call) and the wall time of the call [ms]; `slack`, when the
+    backend computed it to check x, the rows' slack at x (`RowSlack.at`: a buffer of the
+    backend's that its next solve overwrites), else None."""
 
     x: np.ndarray
     solved: bool
     iterations: int
     solve_ms: float
+    slack: np.ndarray | None = None
 
     @property
     def status(self) -> str:
@@ -199,6 +202,28 @@ class ProgramVectors:
     def write(self, h, lo, up) -> None:
         self._cost.evaluator().UpdateCoefficients(self._P, h, 0.0, is_convex=True)
         self._constraint.evaluator().set_bounds(lo, up)
+
+
+class RowSlack:
+    """The slack of each row of lo <= A x <= up at x, min(A_i x - lo_i, up_i - A_i x)
+    (negative: the row is broken by that much), into preallocated buffers: a few numpy calls
+    that both a backend's check of its answer and the controller's active-set count read."""
+
+    def __init__(self, A):
+        self.A = np.ascontiguousarray(A, dtype=float)
+        m = self.A.shape[0]
+        self._Ax = np.zeros(m)
+        self._upper = np.zeros(m)
+        self._slack = np.zeros(m)
+
+    def at(self, x, lo, up) -> np.ndarray:
+        """The slack at x (a buffer that the next call overwrites)."""
+        Ax, slack = self._Ax, self._slack
+        np.dot(self.A, x, out=Ax)
+        np.subtract(Ax, lo, out=slack)
+        np.subtract(up, Ax, out=self._upper)
+        np.minimum(slack, self._upper, out=slack)
+        return slack
 
 
 # ---------------------------------------------------------------------------------------
@@ -433,6 +458,7 @@ class DaqpBackend(QpBackend):
     def __init__(self, model, P, A, settings, h, lo, up):
         self._model = model
         self._P, self._A = P, A
+        self._rows = RowSlack(A)
         self._settings = settings
         self._setup(h, lo, up)
 
@@ -463,22 +489,22 @@ class DaqpBackend(QpBackend):
         self._cold = True
 
     def solve(self, h, lo, up) -> QpResult:
+        # h, lo, up go to DAQP as they are (float arrays: the model keeps views of them and
+        # reads them in `update`, which every solve calls first); a cold start copies them.
         started = time.perf_counter()
-        h, lo, up = (np.array(v, dtype=float) for v in (h, lo, up))
         if self._cold:
             self._setup(h, lo, up)
         else:
             self._model.update(f=h, bupper=up, blower=lo)
         x, _, exitflag, info = self._model.solve()
-        x = np.asarray(x, float)
         ok = exitflag == DAQP_OPTIMAL
+        slack = None
         if ok:
-            rows = self._A @ x
-            ok = bool(np.all(rows >= lo - DAQP_ROW_TOLERANCE) and np.all(rows <= up + DAQP_ROW_TOLERANCE))
+            slack = self._rows.at(x, lo, up)
+            ok = bool(slack.min() >= -DAQP_ROW_TOLERANCE)
         if not ok:
             self.reset()
-        return QpResult(x, ok, int(info.get("iterations", 0)),
-                        (time.perf_counter() - started) * 1e3)
+        return QpResult(x, ok, info["iterations"], (time.perf_counter() - started) * 1e3, slack)
 
 
 # ---------------------------------------------------------------------------------------
@@ -494,18 +520,18 @@ class UnconstrainedCheck(QpBackend):
         self.name = inner.name
         neg_inverse = -np.linalg.inv(np.asarray(P, float))
         self._neg_inverse = 0.5 * (neg_inverse + neg_inverse.T)
-        self._A = np.ascontiguousarray(A)
-        self._x_free = np.zeros(self._A.shape[1])
-        self._Ax = np.zeros(self._A.shape[0])
+        self._rows = RowSlack(A)
+        self._x_free = np.zeros(self._rows.A.shape[1])
 
     def solve(self, h, lo, up) -> QpResult:
         started = time.perf_counter()
         np.dot(self._neg_inverse, h, out=self._x_free)
-        np.dot(self._A, self._x_free, out=self._Ax)
-        if (self._Ax >= lo).all() and (self._Ax <= up).all():
+        slack = self._rows.at(self._x_free, lo, up)
+        # every row within its bounds (A x - lo >= 0 exactly when A x >= lo; NaN fails)
+        if slack.min() >= 0.0:
             x = self._x_free.copy()
             self.inner.warm(x)
-            return QpResult(x, True, 0, (time.perf_counter() - started) * 1e3)
+            return QpResult(x, True, 0, (time.perf_counter() - started) * 1e3, slack)
         return self.inner.solve(h, lo, up)
 
     def warm(self, x) -> None:
@@ -564,7 +590,7 @@ class FailingBackend(QpBackend):
     def solve(self, h, lo, up) -> QpResult:
         result = self.inner.solve(h, lo, up)
         if result.solved and self.failing(self.clock()):
-            return QpResult(result.x, False, result.iterations, result.solve_ms)
+            return QpResult(result.x, False, result.iterations, result.solve_ms, result.slack)
         return result
 
     def warm(self, x) -> None:

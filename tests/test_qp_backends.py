@@ -7,8 +7,8 @@ from pydrake.solvers import MathematicalProgram
 
 from systems.follower_base import FaultWindow
 from systems.qp_backends import (FAILED, SOLVED, DrakeBackend, FailingBackend, PersistentOsqpBackend,
-                                 QpBackend, QpResult, RetryBackend, UnconstrainedCheck, backend_for,
-                                 program_parts)
+                                 QpBackend, QpResult, RetryBackend, RowSlack, UnconstrainedCheck,
+                                 backend_for, program_parts)
 
 N = 2  # two periods of 3: n = 6, rows in blocks of 6
 
@@ -90,8 +90,29 @@ def test_unconstrained_check_answers_exactly_when_no_row_is_active():
     assert result.solved and result.iterations == 0 and inner.calls == 0
     np.testing.assert_allclose(result.x, np.linalg.solve(P, -h), rtol=1e-12)
     np.testing.assert_array_equal(inner.warmed[-1], result.x)
+    np.testing.assert_array_equal(result.slack, np.minimum(A @ result.x - lo, up - A @ result.x))
     result = backend.solve(100.0 * np.ones(6), lo, up)  # far outside the box: the inner solver
     assert inner.calls == 1 and result.iterations == 7
+
+
+def test_row_slack_is_the_distance_to_the_nearer_bound_negative_outside():
+    A = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
+    rows = RowSlack(A)
+    x = np.array([0.5, 1.0])
+    lo, up = np.array([0.0, -np.inf, 0.0]), np.array([1.0, 1.0, np.inf])
+    np.testing.assert_array_equal(rows.at(x, lo, up), [0.5, -0.5, 2.0])  # row 1 broken by 0.5
+
+
+def test_daqp_answer_carries_its_row_slack():
+    pytest.importorskip("daqp")
+    prog, P, A = box_program()
+    backend = backend_for("daqp", prog, N, unconstrained_check=False)
+    h = 20.0 * np.arange(1.0, 7.0)
+    lo, up = -np.ones(12), np.ones(12)
+    result = backend.solve(h, lo, up)
+    assert result.solved and result.iterations > 0
+    np.testing.assert_allclose(result.slack, np.minimum(A @ result.x - lo, up - A @ result.x), atol=1e-15)
+    assert result.slack.min() >= -1e-9 and np.count_nonzero(result.slack <= 1e-9) > 0  # some row active
 
 
 @pytest.mark.parametrize("name", ["osqp_persistent", "osqp", "clarabel"])
