@@ -154,6 +154,11 @@ def build_follow_diagram(config: ScenarioConfig, log: bool = True):
         ports = {"leader_sample": leader.GetOutputPort("sample")}
         ports.update({log_name: sources[block].GetOutputPort(port)
                       for log_name, (block, port) in signals.items() if block != "leader"})
+        if base.velocity_is_command:
+            # the ideal velocity base's robot_velocity is its command input, the follower's
+            # `command` (a state output port): logged from there, the same values without the
+            # base's Python output callback at each publish
+            ports["robot_velocity"] = follower.GetOutputPort("command")
         logger, rows = log_ports(builder, ports, config.controller.dt)
         sample = rows.pop("leader_sample")
         for log_name, (block, port) in signals.items():

@@ -80,6 +80,12 @@ class Omnibase(LeafSystem):
     def servo_lag_s(self) -> float:
         return self._tau
 
+    @property
+    def velocity_is_command(self) -> bool:
+        """True for the ideal velocity base (tau = 0): `robot_velocity` is a copy of the
+        `command` input at every time (a reader may take the command's source instead)."""
+        return self._ideal_velocity
+
     def DoCalcTimeDerivatives(self, context, derivatives):
         # Called once to a few times per simulator step by the integrator (explicit Euler for
         # the ideal velocity base: once): no per-call arrays beyond the input's (the ideal

@@ -77,6 +77,10 @@ def test_ports_and_state_sizes():
         # Only the ideal velocity servo passes the command straight to the velocity output.
         assert base.HasDirectFeedthrough(0, base.GetOutputPort("robot_velocity").get_index()) == (
             kind == "velocity" and tau == 0.0)
+        assert base.velocity_is_command == (kind == "velocity" and tau == 0.0)
+        if base.velocity_is_command:  # the velocity is the command itself
+            base.get_input_port().FixValue(ctx, [0.3, -0.2, 0.1])
+            np.testing.assert_array_equal(base.GetOutputPort("robot_velocity").Eval(ctx), [0.3, -0.2, 0.1])
         assert not base.HasDirectFeedthrough(0, base.GetOutputPort("robot_pose").get_index())
     with pytest.raises(ValueError):
         Omnibase("jerk", 0.0, P0)
