@@ -341,19 +341,20 @@ class FollowerMpc(FollowerBase):
             return self._brake(velocity, u1, u2, plan)
         # Interval of u_k: the rows of A that involve u_k alone (one per type and axis); the
         # three axes on Python floats (numpy calls cost more than the arithmetic here).
-        lo0, up0 = self._first_interval()
-        gap = [a - b for a, b in zip(lo0, up0)]
-        widest = max(gap)
+        # (Written out per axis: comprehensions cost a frame each.)
+        (l0, l1, l2), (p0, p1, p2) = lo0, up0 = self._first_interval()
+        g0, g1, g2 = gap = (l0 - p0, l1 - p1, l2 - p2)
+        widest = max(g0, g1, g2)
         if widest > BOUND_TOLERANCE:
             # A solver reporting success on an empty set of u_k: not to be trusted.
             return self._brake(velocity, u1, u2, plan)
         # Onto the interval, axis by axis; an interval empty by rounding (0 < gap <= the
         # tolerance): its midpoint, which misses each end by half the rounding.
-        first = ubar[:3].tolist()
-        u0 = [min(max(x, a), b) for x, a, b in zip(first, lo0, up0)]
+        f0, f1, f2 = ubar[:3].tolist()
+        u0 = [min(max(f0, l0), p0), min(max(f1, l1), p1), min(max(f2, l2), p2)]
         if widest > 0.0:
             u0 = [0.5 * (a + b) if g > 0.0 else u for u, a, b, g in zip(u0, lo0, up0, gap)]
-        outside = max(abs(u - x) for u, x in zip(u0, first))
+        outside = max(abs(u0[0] - f0), abs(u0[1] - f1), abs(u0[2] - f2))
         self._active_set = self.count_active(ubar, result.slack)
         if plan is not None:
             plan[:-1] = ubar
@@ -381,10 +382,10 @@ class FollowerMpc(FollowerBase):
         buf = self._first_buf
         np.dot(self._first_F2, self._s, out=buf)
         buf += self._first_c2
-        ends = buf.tolist()
-        half = self._first_half
-        return ([max(ends[i:half:3]) for i in range(3)],
-                [min(ends[half + i::3]) for i in range(3)])
+        e = buf.tolist()
+        h = self._first_half
+        return ([max(e[0:h:3]), max(e[1:h:3]), max(e[2:h:3])],
+                [min(e[h::3]), min(e[h + 1::3]), min(e[h + 2::3])])
 
     def _brake(self, velocity, u1, u2, plan=None):
         qp = self._qp

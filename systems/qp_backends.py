@@ -204,6 +204,9 @@ class ProgramVectors:
         self._constraint.evaluator().set_bounds(lo, up)
 
 
+_MIN = np.minimum.reduce  # an array's minimum without ndarray.min's Python wrapper
+
+
 class RowSlack:
     """The slack of each row of lo <= A x <= up at x, min(A_i x - lo_i, up_i - A_i x)
     (negative: the row is broken by that much), into preallocated buffers: a few numpy calls
@@ -501,7 +504,7 @@ class DaqpBackend(QpBackend):
         slack = None
         if ok:
             slack = self._rows.at(x, lo, up)
-            ok = bool(slack.min() >= -DAQP_ROW_TOLERANCE)
+            ok = bool(_MIN(slack) >= -DAQP_ROW_TOLERANCE)
         if not ok:
             self.reset()
         return QpResult(x, ok, info["iterations"], (time.perf_counter() - started) * 1e3, slack)
@@ -509,6 +512,14 @@ class DaqpBackend(QpBackend):
 
 # ---------------------------------------------------------------------------------------
 # Wrappers.
+
+# How far outside a bound the screen of `UnconstrainedCheck` may put a row and the exact test
+# still be made: far above the screen's rounding, so it never turns away a feasible minimizer.
+# A feasible minimizer x has |h| = |P x| bounded through the bounds on x, and the screen's
+# rounding with it: at most 2e-12 on the closed-loop steps of sim-velocity, 5e-10 with random
+# h of size 1e3 at the acceleration level (Hessian scaled to 1000).
+UNCONSTRAINED_SCREEN_MARGIN = 1e-6
+
 
 class UnconstrainedCheck(QpBackend):
     """The unconstrained minimizer -P^-1 h when it satisfies every row (the QP is strictly
@@ -521,17 +532,24 @@ class UnconstrainedCheck(QpBackend):
         neg_inverse = -np.linalg.inv(np.asarray(P, float))
         self._neg_inverse = 0.5 * (neg_inverse + neg_inverse.T)
         self._rows = RowSlack(A)
+        # the rows at the unconstrained minimizer in one product, (A (-P^-1)) h: a screen
+        self._screen = RowSlack(self._rows.A @ self._neg_inverse)
         self._x_free = np.zeros(self._rows.A.shape[1])
 
     def solve(self, h, lo, up) -> QpResult:
         started = time.perf_counter()
-        np.dot(self._neg_inverse, h, out=self._x_free)
-        slack = self._rows.at(self._x_free, lo, up)
-        # every row within its bounds (A x - lo >= 0 exactly when A x >= lo; NaN fails)
-        if slack.min() >= 0.0:
-            x = self._x_free.copy()
-            self.inner.warm(x)
-            return QpResult(x, True, 0, (time.perf_counter() - started) * 1e3, slack)
+        # The screen's rows differ from A (-P^-1 h) by rounding alone; only where it comes
+        # within UNCONSTRAINED_SCREEN_MARGIN of every bound is the exact test made, so the
+        # answer is the exact test's, and most periods (a constrained optimum) cost one
+        # product instead of two.
+        if _MIN(self._screen.at(h, lo, up)) >= -UNCONSTRAINED_SCREEN_MARGIN:
+            np.dot(self._neg_inverse, h, out=self._x_free)
+            slack = self._rows.at(self._x_free, lo, up)
+            # every row within its bounds (A x - lo >= 0 exactly when A x >= lo; NaN fails)
+            if _MIN(slack) >= 0.0:
+                x = self._x_free.copy()
+                self.inner.warm(x)
+                return QpResult(x, True, 0, (time.perf_counter() - started) * 1e3, slack)
         return self.inner.solve(h, lo, up)
 
     def warm(self, x) -> None:

@@ -144,3 +144,19 @@ def test_persistent_workspace_checks_the_program_and_its_warm_start_modes():
         program_parts(two)
     with pytest.raises(ValueError):
         backend_for("gurobi", prog, N)
+
+
+def test_unconstrained_check_decides_by_the_exact_rows_at_the_bound():
+    # the screen (one product) only lets the exact test decide: a minimizer on a bound is taken,
+    # one outside it by 1e-12 is not
+    prog, P, A = box_program()
+    inner = Recorder()
+    backend = UnconstrainedCheck(inner, P, A)
+    h = 1e-3 * np.arange(1.0, 7.0)
+    rows = A @ (backend.solve(h, -np.ones(12), np.ones(12)).x)
+    lo, up = -np.ones(12), np.ones(12)
+    up[4] = rows[4]  # row 4 exactly at its upper bound
+    result = backend.solve(h, lo, up)
+    assert result.iterations == 0 and inner.calls == 0 and result.slack[4] == 0.0
+    up[4] = rows[4] - 1e-12
+    assert backend.solve(h, lo, up).iterations == 7 and inner.calls == 1
