@@ -21,11 +21,12 @@ sensor.kind (`follower_inputs`):
     `scan_time` 1 [s] that time stamp (-inf: no scan yet). The perception inside makes the
     measured poses.
   - both: `robot_pose` 3 (x m, y m, theta rad), `robot_velocity` 3 (m/s, m/s, rad/s).
-  - controller.force admittance, cost_admittance, estimator: `measured_wrench` 3 (F_x N,
-    F_y N, tau_z N m, W) the hand's force/torque sensor; the targets pass an
-    `systems.admittance.AdmittanceShift` (or, estimator, a
-    `systems.force_prediction.ForcePrediction`) on their way to the MPC (the exported
-    targets stay the estimator's).
+  - controller.force admittance, cost_admittance, estimator, observer, cost_observer:
+    `measured_wrench` 3 (F_x N, F_y N, tau_z N m, W) the hand's force/torque sensor; the
+    targets pass an `systems.admittance.AdmittanceShift` (estimator: a
+    `systems.force_prediction.ForcePrediction`; observer, cost_observer: a
+    `systems.hold_observer.HoldObserver`, which reads the base state too) on their way to
+    the MPC (the exported targets stay the estimator's).
 Exported output ports: `command` 3 (velocity or acceleration of the base by controller.kind),
 `solver_status` 4, and for logging `predicted_target` 3N, `current_target` 3,
 `estimated_state` 6, `estimated_phase` 2 (docs/INTERFACES.md); for lrf_scan also the
@@ -45,6 +46,7 @@ from diagrams.scenario import ScenarioConfig
 from systems.admittance import add_admittance
 from systems.estimator import add_estimator
 from systems.force_prediction import add_force_prediction
+from systems.hold_observer import add_hold_observer
 from systems.measurement import PORTS as MEASUREMENT_PORTS
 from systems.mpc import add_controller
 from systems.scan_perception import add_scan_perception
@@ -57,7 +59,7 @@ FOLLOWER_OUTPUTS = ("command", "solver_status", "predicted_target", "current_tar
 
 
 FORCE_INPUT = ("measured_wrench",)  # controller.force admittance: the F/T sensor's reading
-FORCE_FOLLOWERS = ("admittance", "cost_admittance", "estimator")  # the controller.force values that read it
+FORCE_FOLLOWERS = ("admittance", "cost_admittance", "estimator", "observer", "cost_observer")  # the controller.force values that read it
 
 
 def follower_inputs(sensor_kind: str, force: str = "none") -> tuple:
@@ -106,6 +108,8 @@ def make_follower_diagram(config: ScenarioConfig):
         if c.force == "estimator":
             targets = add_force_prediction(builder, int(c.N), float(c.dt), float(c.d), config.dancer,
                                            config.hold.leader_hand_m)
+        elif c.force in ("observer", "cost_observer"):
+            targets = add_hold_observer(builder, **params.hold_observer_params(config))
         else:
             targets = add_admittance(builder, int(c.N), c.admittance_stiffness_n_per_m,
                                      c.admittance_torsion_nm_per_rad)
@@ -116,6 +120,8 @@ def make_follower_diagram(config: ScenarioConfig):
         builder.Connect(targets.GetOutputPort(name), controller.GetInputPort(name))
     for name in BASE_STATE:
         builder.ExportInput(controller.GetInputPort(name), name)
+        if targets is not estimator and targets.HasInputPort(name):  # the hold observer
+            builder.ConnectInput(name, targets.GetInputPort(name))
     for name in ("command", "solver_status"):
         builder.ExportOutput(controller.GetOutputPort(name), name)
     for name in ("predicted_target", "current_target", "estimated_state", "estimated_phase"):

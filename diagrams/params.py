@@ -19,7 +19,7 @@ from systems.faults import MEASUREMENT_FAULTS
 from systems.follower_base import CONTROLLER_FAULTS, ControllerParams, FaultWindow
 from systems import hold as hold_block
 from systems.hold import HoldParams, impedance_vectors
-from systems.hold_cost import ForceCost
+from systems.hold_cost import ForceCost, period_force_cost
 from systems.lrf_scan_sensor import lrf_setup
 from systems.mpc_qp import KinematicBounds
 from systems.omnibase import ACCELERATION_COMMAND, command_kind_of_controller
@@ -40,6 +40,19 @@ def hold_params(config: ScenarioConfig) -> HoldParams:
     """The argument of `systems.hold.add_hold`: the `hold` section, with the robot's hand
     placed so that the hold rests on the tracked frame (controller.d)."""
     return hold_block.hold_params(config.hold, config.controller.d)
+
+
+def hold_observer_params(config: ScenarioConfig) -> dict:
+    """Keyword arguments of `systems.hold_observer.add_hold_observer` (controller.force
+    observer, cost_observer): the hold's impedance and the robot's hand (the observer's model
+    of the hold), the F/T sensor's period and offset, and the targets' clock (the sample's
+    time, controller.offset_s - sensor.offset_s before the controller's event)."""
+    c = config.controller
+    hold = hold_params(config)
+    stiffness, damping = impedance_vectors(hold)
+    return dict(N=int(c.N), dt=float(c.dt), stiffness=stiffness, damping=damping, robot_hand=hold.robot_hand,
+                sensor_period_s=float(config.hold.sensor.period_s), sensor_offset_s=float(config.hold.sensor.offset_s),
+                delay_s=max(0.0, float(c.offset_s) - float(config.sensor.offset_s)))
 
 
 def reactive_leader(config: ScenarioConfig) -> bool:
@@ -118,10 +131,12 @@ def controller_params(config: ScenarioConfig) -> ControllerParams:
     faults = tuple(FaultWindow(f.kind, float(f.start_s), float(f.duration_s))
                    for f in config.sensor.faults if f.kind in CONTROLLER_FAULTS)
     force_cost = None
-    if c.force in ("cost", "cost_admittance"):
-        force_cost = ForceCost.of(command_kind_of_controller(c.kind), int(c.N), float(c.dt),
-                                  *impedance_vectors(hold_params(config)), float(c.force_weight),
-                                  delay_s=max(0.0, float(c.offset_s) - float(config.sensor.offset_s)))
+    if c.force in ("cost", "cost_admittance", "cost_observer"):
+        args = (command_kind_of_controller(c.kind), int(c.N), float(c.dt), *impedance_vectors(hold_params(config)),
+                float(c.force_weight))
+        delay = max(0.0, float(c.offset_s) - float(config.sensor.offset_s))
+        force_cost = (period_force_cost(*args, delay_s=delay, order=int(c.force_quadrature)) if c.force_quadrature
+                      else ForceCost.of(*args, delay_s=delay))
     return ControllerParams(kind=c.kind, N=int(c.N), dt=float(c.dt), bounds=bounds, force_cost=force_cost,
                             weight_scale=float(c.weight_scale), weight_decay=float(c.weight_decay),
                             accel_cost=float(c.accel_cost), solver=c.solver,

@@ -115,9 +115,13 @@ class ControllerConfig:
     # systems/hold_cost.py), admittance (the target shifted by the measured wrench over
     # admittance_stiffness_n_per_m / admittance_torsion_nm_per_rad, systems/admittance.py),
     # cost_admittance (both), estimator (model (2)'s force term in the prediction,
-    # systems/force_prediction.py).
+    # systems/force_prediction.py), observer (the targets corrected by the hold's stretch
+    # observed through the F/T sensor, systems/hold_observer.py), cost_observer (cost and observer).
     force: str = "none"
     force_weight: float = 1e-3
+    # cost: the wrench's mean square over each period by this many Gauss points per period
+    # (systems/hold_cost.py period_force_cost); 0: at the N stage points only (ForceCost.of).
+    force_quadrature: int = 0
     # systems/admittance.py: above the hold's own 300 N/m (docs/HOLD.md: 1000 and 500 measured;
     # 500 is better with cost_admittance, worse for admittance alone)
     admittance_stiffness_n_per_m: float = 1000.0
@@ -240,7 +244,7 @@ _KINDS = {
     "controller.profile": ("paper", "robust"),
     "estimator.velocity_method": ("filtered", "polyfit", "kalman"),
     "leader.kind": ("synthetic", "recorded"),
-    "controller.force": ("none", "cost", "admittance", "cost_admittance", "estimator"),
+    "controller.force": ("none", "cost", "admittance", "cost_admittance", "estimator", "observer", "cost_observer"),
 }
 
 
@@ -390,6 +394,11 @@ def _validate_force(config: ScenarioConfig) -> None:
         value = getattr(c, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ScenarioError(f"controller.{key} must be positive, got {value!r}")
+    q = c.force_quadrature
+    if not (isinstance(q, int) and not isinstance(q, bool) and 0 <= q <= 8):
+        raise ScenarioError(f"controller.force_quadrature must be an integer from 0 to 8, got {q!r}")
+    if q and c.force in ("cost", "cost_admittance", "cost_observer") and c.N < 3:
+        raise ScenarioError(f"controller.force_quadrature {q} needs controller.N >= 3, got {c.N}")
 
 
 def _validate_hil(hil: HilConfig) -> None:

@@ -2,7 +2,10 @@
 the discretised 3D-LIPM with swing foot, model (4), in the support foot's CoP frame, H = I.
 
 G_k = A_d(p_s,k) with p_s the swing foot in the CoP frame (model (4) is affine in the state:
-its Jacobian is A_d itself). The measurement update is the Joseph form
+its Jacobian is A_d itself). With a measured interaction wrench f (the hold's, on the
+dancer, torque about the CoM), the time update can take model (2)'s force term too
+(`LipmEkf.predict_floats_with_force`: x <- A_d x + B_d p_s + B_f,d f, f held over the period,
+B_f,d exact: `force_input_matrix`); the Jacobian is unchanged (f is an input). The measurement update is the Joseph form
 P <- (I - K) P (I - K)^T + K R K^T with K = P (P + R)^-1. tests/test_ekf.py checks both
 against the matrix form (lipm.discretize, an explicit inverse).
 """
@@ -10,11 +13,23 @@ against the matrix form (lipm.discretize, an explicit inverse).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import expm, lapack
 
 from systems import lipm
 from systems.lipm import TH, THD, DancerParams
 from systems.state_vector import FloatWriter, contiguous
+
+
+def force_input_matrix(dt: float, p_s, params: DancerParams) -> np.ndarray:
+    """B_f,d (6 x 3): the state's change over one period dt from a wrench f (F_x, F_y N,
+    tau_z N m about the CoM) held over it, from rest, for model (2) frozen at the swing foot
+    p_s (CoP frame): the exact zero-order-hold discretization of `lipm.continuous_matrices`'
+    B_f (the augmented matrix exponential)."""
+    A, _, B_f = lipm.continuous_matrices(p_s, params)
+    M = np.zeros((9, 9))
+    M[:6, :6] = A
+    M[:6, 6:] = B_f
+    return expm(M * float(dt))[:6, 6:]
 
 
 class LipmEkf:
@@ -77,6 +92,14 @@ class LipmEkf:
         self._tmp.dot(A.T, out=P)
         P += self.Q
         return step.advance(x, x_s, y_s)
+
+    def predict_floats_with_force(self, x, P, x_s: float, y_s: float, force) -> tuple:
+        """`predict_floats` with model (2)'s force term: the wrench `force` (F_x, F_y N,
+        tau_z N m about the CoM) held over the period adds `force_input_matrix` f to the state
+        (P as without it: f is a known input). Not on the hot path: B_f,d is computed per call."""
+        x_new = self.predict_floats(x, P, x_s, y_s)
+        dx = force_input_matrix(self.dt, (x_s, y_s), self.params) @ np.asarray(force, float)
+        return tuple(float(a + b) for a, b in zip(x_new, dx))
 
     def update(self, x, P, z) -> None:
         """Measurement update with z = x + v, v ~ N(0, R) (Joseph form)."""

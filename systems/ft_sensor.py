@@ -6,9 +6,17 @@ sensing range +-145 N in F_x, F_y and +-5 N m in T_z; resolution 1/16 N in force
 1/752 N m in torque with ATI's Net F/T electronics, which output up to 7 kHz). Only the
 planar part is modelled (F_x, F_y, T_z). Defaults: sampled at 1 kHz (the rate of a typical
 robot's force loop, well within the sensor's), white Gaussian noise of one resolution step
-(1/16 N, 1/752 N m) per axis; the readings held between samples. The datasheet figures are
-quoted as published by ATI and not re-measured here. Range saturation is modelled (the
-reading is clipped at the sensing range).
+(1/16 N, 1/752 N m) per axis; the readings held between samples. Range saturation is
+modelled (the reading is clipped at the sensing range).
+
+How far these figures are verified: ATI's own Mini45 page (ati-ia.com, "Ranges and
+Resolutions") could not be retrieved here. Public third-party documents quoting it agree on
+SI-145-5: +-145 N in F_x, F_y (+-290 N in F_z), resolution 1/16 N in force, and 1/752 N m
+in torque; they also say what ATI's resolution is: the smallest step after dropping four
+counts of noise, not a noise standard deviation, so one resolution step as the noise is a
+proxy (one such lab measured, on 20 ms averages at 2 kHz, 0.002 N laterally: about 0.013 N a
+sample, five times below the 1/16 N used here: the model's noise is on the safe side). The
++-5 N m in T_z and the Net F/T's 7 kHz are quoted from memory and not verified.
 
 The sensor's noise is isotropic in F_x, F_y, so it is added in W directly (the same
 distribution as in the sensor's own frame rotated into W). The randomness comes from a
@@ -28,7 +36,7 @@ from pydrake.systems.primitives import RandomSource
 FT_MINI45_FORCE_RESOLUTION_N = 1.0 / 16.0  # ATI Mini45 SI-145-5, Net F/T
 FT_MINI45_TORQUE_RESOLUTION_NM = 1.0 / 752.0  # ATI Mini45 SI-145-5, Net F/T
 FT_MINI45_FORCE_RANGE_N = 145.0  # F_x, F_y
-FT_MINI45_TORQUE_RANGE_NM = 5.0  # T_z
+FT_MINI45_TORQUE_RANGE_NM = 5.0  # T_z (from memory, not verified)
 
 
 @dataclasses.dataclass

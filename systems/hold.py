@@ -121,7 +121,8 @@ def hold_params(config: HoldConfig, d: float) -> HoldParams:
                       robot_hand=tuple(robot_hand_offset(config.leader_hand_m, d)))
 
 
-def _rotate(theta, offset):
+def rotate_offset(theta, offset):
+    """R(theta) offset: a body-frame offset (x, y) in W for headings theta (..., 2)."""
     c, s = np.cos(theta), np.sin(theta)
     ox, oy = offset[0], offset[1]
     return np.stack([c * ox - s * oy, s * ox + c * oy], axis=-1)
@@ -130,14 +131,14 @@ def _rotate(theta, offset):
 def hand_point(pose, offset) -> np.ndarray:
     """A frame's point at `offset` (x, y in the body frame) in W: (..., 2)."""
     pose = np.asarray(pose, float)
-    return pose[..., :2] + _rotate(pose[..., 2], offset)
+    return pose[..., :2] + rotate_offset(pose[..., 2], offset)
 
 
 def hand_velocity(pose, velocity, offset) -> np.ndarray:
     """Velocity in W of the point at `offset` on a planar body: v + omega x (R offset)."""
     pose = np.asarray(pose, float)
     velocity = np.asarray(velocity, float)
-    r = _rotate(pose[..., 2], offset)
+    r = rotate_offset(pose[..., 2], offset)
     w = velocity[..., 2:3]
     return velocity[..., :2] + w * np.stack([-r[..., 1], r[..., 0]], axis=-1)
 

@@ -110,3 +110,88 @@ class ForceCost:
     def linear(self, p_h_bar, p_r, v_r=None) -> np.ndarray:
         """The cost's term linear in ubar: w G^T (f at ubar = 0)."""
         return self.weight * self.G.T @ self.predicted(np.zeros(self.G.shape[1]), p_h_bar, p_r, v_r)
+
+
+def target_interpolation(N: int, times) -> tuple:
+    """(L, L_dot) (len(times) x N, one axis): the predicted targets' position and rate at
+    `times` (in periods on the targets' clock: target j is at time j, j = 1..N) as linear
+    maps of the N targets, from the quadratic through the three targets around the nearest
+    one (nodes 1..N only: times before 1 are extrapolated from targets 1-3, after N from
+    N-2..N). L_dot is per period (divide by dt for per second). N >= 3."""
+    if N < 3:
+        raise ValueError(f"the quadratic interpolation needs N >= 3, got {N}")
+    times = np.asarray(times, float)
+    L = np.zeros((len(times), N))
+    L_dot = np.zeros((len(times), N))
+    for row, s in enumerate(times):
+        c = int(min(max(round(s), 2), N - 1))  # the middle node, 1-based
+        x = s - c  # offset from it, nodes at -1, 0, 1
+        L[row, c - 2:c + 1] = [x * (x - 1) / 2, 1 - x * x, x * (x + 1) / 2]
+        L_dot[row, c - 2:c + 1] = [x - 0.5, -2 * x, x + 0.5]
+    return L, L_dot
+
+
+def gauss_points(order: int):
+    """(tau (order,), weights (order,)): Gauss-Legendre points and weights on [0, 1]
+    (weights summing to 1)."""
+    x, w = np.polynomial.legendre.leggauss(int(order))
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def period_force_cost(command_kind: str, N: int, dt: float, stiffness, damping, weight: float,
+                      delay_s: float = 0.0, order: int = 3) -> ForceCost:
+    """The hold's wrench over the whole horizon, not only at its N stage points:
+    J_f = w / 2 sum_i (1/dt) int_{period i} |f(t)|^2 dt, by `order`-point Gauss-Legendre
+    quadrature in each period (exact for the velocity level's quadratic-in-time force
+    with `order` >= 2 when the targets are quadratic).
+
+    At time t_c + (i + tau) dt (t_c the controller's event, 0 <= tau <= 1, i = 0..N-1)
+    f = K (p_h - p_r) + D (v_h - v_r) with
+    - the robot's pose and velocity within the period (the command held over it):
+      velocity level p_r + dt (sum_{l<i} u_l + tau u_i), v = u_i; acceleration level
+      p_r + (i + tau) dt v_r + dt^2 (sum_{l<i} (i - l - 1/2 + tau) u_l + tau^2/2 u_i),
+      v = v_r + dt (sum_{l<i} u_l + tau u_i);
+    - the target's pose and velocity there from the predicted targets interpolated
+      (`target_interpolation`) at time i + tau + delay_s / dt on their clock: its
+      instantaneous velocity, not the period's mean, since the damper feels the former.
+
+    The rows are scaled by sqrt(quadrature weight), so |f|^2 summed over them is the
+    quadrature of the period means, on the same scale as the stage-point form (`ForceCost.of`).
+    Returns a ForceCost with 3 N `order` rows (period i, point q at rows 3 (i order + q) ..)."""
+    tau, omega = gauss_points(order)
+    a = float(delay_s) / float(dt)
+    k = np.asarray(stiffness, float)
+    c = np.asarray(damping, float)
+    n_rows = N * len(tau)
+    times = np.array([i + t + a for i in range(N) for t in tau])
+    L, L_dot = target_interpolation(N, times)
+    # robot: position and velocity per unit command (one axis), and the state's coefficients
+    Pu = np.zeros((n_rows, N))
+    Vu = np.zeros((n_rows, N))
+    pv = np.zeros(n_rows)  # coefficient of v_r in the position (acceleration level)
+    vv = np.zeros(n_rows)  # coefficient of v_r in the velocity (acceleration level)
+    for row, (i, t) in enumerate((i, t) for i in range(N) for t in tau):
+        if command_kind == VELOCITY_COMMAND:
+            Pu[row, :i] = dt
+            Pu[row, i] = t * dt
+            Vu[row, i] = 1.0
+        elif command_kind == ACCELERATION_COMMAND:
+            Pu[row, :i] = dt * dt * (i - np.arange(i) - 0.5 + t)
+            Pu[row, i] = dt * dt * t * t / 2.0
+            Vu[row, :i] = dt
+            Vu[row, i] = t * dt
+            pv[row] = (i + t) * dt
+            vv[row] = 1.0
+        else:
+            raise ValueError(command_kind)
+    scale = np.sqrt(np.repeat(omega[None, :], N, axis=0).reshape(-1))[:, None]
+    I3 = np.eye(3)
+
+    def rows(m):  # one-axis rows (n_rows x cols) to 3 axes, scaled, each axis by its gain
+        return lambda gain: np.kron(scale * m, I3) * np.tile(gain, n_rows)[:, None]
+
+    G = -(rows(Pu)(k) + rows(Vu)(c))
+    T = rows(L)(k) + rows(L_dot / dt)(c)
+    S_p = -rows(np.ones((n_rows, 1)))(k)
+    S_v = -(rows(pv[:, None])(k) + rows(vv[:, None])(c))
+    return ForceCost(G=G, T=T, S_p=S_p, S_v=S_v, weight=float(weight))

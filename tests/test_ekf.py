@@ -105,3 +105,34 @@ def test_ekf_joseph_update_in_matrix_form_on_a_float_state():
         np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(P, P_ref, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-15)
+
+
+def test_time_update_with_the_measured_force_is_model_2_integrated():
+    """The EKF's time update with a wrench held over the period against model (2)
+    (`lipm.continuous_dynamics` with f) integrated by RK4 in small steps, from the same state."""
+    from systems.ekf import LipmEkf
+    from systems.lipm import DancerParams, continuous_dynamics
+
+    params = DancerParams()
+    dt = 0.01
+    ekf = LipmEkf(params, dt, np.eye(6) * 1e-6, np.eye(6) * 1e-4)
+    x0 = np.array([0.02, 0.3, -0.01, -0.1, 0.4, 0.5])
+    p_s = (0.15, -0.2)
+    f = np.array([8.0, -5.0, 1.5])
+    P = np.eye(6)
+    got = ekf.predict_floats_with_force(list(x0), P, p_s[0], p_s[1], f)
+    x, n = x0.copy(), 2000
+    h = dt / n
+    rhs = lambda z: continuous_dynamics(z, p_s, params, f)
+    for _ in range(n):
+        k1 = rhs(x)
+        k2 = rhs(x + h / 2 * k1)
+        k3 = rhs(x + h / 2 * k2)
+        k4 = rhs(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(got, x, rtol=1e-9, atol=1e-12)
+    # and without the force it is the plain time update
+    P2 = np.eye(6)
+    plain = ekf.predict_floats(list(x0), P2, p_s[0], p_s[1])
+    zero = ekf.predict_floats_with_force(list(x0), np.eye(6), p_s[0], p_s[1], np.zeros(3))
+    np.testing.assert_allclose(zero, plain, rtol=0, atol=1e-15)

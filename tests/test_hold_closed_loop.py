@@ -56,3 +56,15 @@ def test_the_force_cost_lowers_the_force_at_no_worse_tracking(scenario):
     assert cost["pos_err_rms_m"] <= none["pos_err_rms_m"] * 1.02
     assert cost["bound_violations"] == none["bound_violations"] == 0
     assert cost["leader_deviation_max_m"] < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["sim-hold", "sim-hold-acceleration"])
+def test_the_force_cost_with_the_observed_stretch_halves_the_force(scenario):
+    """The issue's bar: at least halved at no worse tracking, no bound violation (one seed,
+    10 s here; docs/HOLD.md: seeds 0-9, 20 s)."""
+    none = _metrics(scenario, "sim.duration_s=10")
+    both = _metrics(scenario, "controller.force=cost_observer", "sim.duration_s=10")
+    assert both["hold_force_rms_n"] <= 0.5 * none["hold_force_rms_n"]
+    assert both["pos_err_rms_m"] <= none["pos_err_rms_m"]
+    assert both["bound_violations"] == none["bound_violations"] == 0

@@ -144,3 +144,44 @@ def test_force_response_against_the_model_integrated():
         if step % 1000 == 0:
             rows.append([x[0] - d * np.sin(heading) * theta[0], x[2] + d * np.cos(heading) * theta[0], theta[0]])
     assert got == pytest.approx(np.array(rows), rel=2e-3, abs=1e-9)
+
+
+@pytest.mark.parametrize("kind", [VELOCITY_COMMAND, ACCELERATION_COMMAND])
+def test_period_force_cost_is_the_hold_within_each_period(kind):
+    """The quadrature form: at each Gauss point of each period, sqrt(weight) times the hold's
+    wrench of the robot stepped within the period (command held) and a target quadratic in
+    time (its predicted samples), evaluated directly from the polynomial."""
+    from systems.hold_cost import gauss_points, period_force_cost
+
+    rng = np.random.default_rng(3)
+    ubar, p_r, v_r = rng.normal(size=3 * N), rng.normal(size=3), rng.normal(size=3)
+    a, b, c = rng.normal(size=(3, 3))
+    delay = 0.002
+    target = lambda s: a + b * s + c * s * s
+    targets = np.array([target(j * DT) for j in range(1, N + 1)]).reshape(-1)
+    cost = period_force_cost(kind, N, DT, K3, D3, 1.0, delay_s=delay, order=3)
+    got = cost.predicted(ubar, targets, p_r, v_r).reshape(N, 3, 3)
+    tau, weights = gauss_points(3)
+    assert weights.sum() == pytest.approx(1.0)
+    u = ubar.reshape(N, 3)
+    p, v = p_r.copy(), v_r.copy()
+    for i in range(N):
+        for q, x in enumerate(tau):
+            if kind == VELOCITY_COMMAND:
+                pose, vel = p + u[i] * x * DT, u[i]
+            else:
+                pose, vel = p + v * x * DT + 0.5 * u[i] * (x * DT) ** 2, v + u[i] * x * DT
+            s = (i + x) * DT + delay
+            expected = np.sqrt(weights[q]) * (K3 * (target(s) - pose) + D3 * (b + 2 * c * s - vel))
+            assert got[i, q] == pytest.approx(expected, rel=1e-9, abs=1e-9)
+        if kind == VELOCITY_COMMAND:
+            p = p + u[i] * DT
+        else:
+            p, v = p + v * DT + 0.5 * u[i] * DT**2, v + u[i] * DT
+
+
+def test_gauss_points_integrate_cubics_exactly():
+    from systems.hold_cost import gauss_points
+
+    tau, w = gauss_points(2)
+    assert np.sum(w * (1 + tau + tau**2 + tau**3)) == pytest.approx(1 + 1 / 2 + 1 / 3 + 1 / 4)
