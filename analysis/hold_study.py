@@ -250,7 +250,8 @@ def load_results(paths):
     merged = {}
     for path in paths:
         merged.update(json.loads(Path(path).read_text()))
-    return merged
+    order = ("none", "cost", "admittance", "cost_admittance", "estimator", "observer", "cost_observer")
+    return {k: merged[k] for k in sorted(merged, key=lambda k: order.index(k) if k in order else len(order))}
 
 
 def pareto_figure(panels, path) -> None:
@@ -263,13 +264,15 @@ def pareto_figure(panels, path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6), squeeze=False)
-    markers = "osD^vP*X"
+    order = ("none", "cost", "admittance", "cost_admittance", "estimator", "observer", "cost_observer")
+    style = {force: (f"C{i}", "osD^vPX"[i]) for i, force in enumerate(order)}  # the same in every panel
     for ax, (title, results) in zip(axes[0], panels):
         for i, (force, rows) in enumerate(results.items()):
+            color, marker = style.get(force, (f"C{7 + i}", "*"))
             f = np.array([r["hold_force_rms_n"] for r in rows])
             e = 1e3 * np.array([r["pos_err_rms_m"] for r in rows])
-            line, = ax.plot(e, f, markers[i % len(markers)], alpha=0.45, ms=5)
-            ax.plot(e.mean(), f.mean(), markers[i % len(markers)], color=line.get_color(), ms=11, mec="k",
+            ax.plot(e, f, marker, color=color, alpha=0.45, ms=5)
+            ax.plot(e.mean(), f.mean(), marker, color=color, ms=11, mec="k",
                     label=f"{force}: mean {f.mean():.3f} N, {e.mean():.2f} mm (small: seeds)")
         if "none" in results:
             half = 0.5 * np.mean([r["hold_force_rms_n"] for r in results["none"]])
@@ -278,7 +281,7 @@ def pareto_figure(panels, path) -> None:
         ax.set_ylabel("interaction force RMS [N]")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7.5, loc="upper left")
+        ax.legend(fontsize=7.5, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
