@@ -235,7 +235,7 @@ def robustness_table() -> str:
 
 
 # The hold's rows: the paper's follower and the force-aware cost, seeds 0-9, 20 s.
-HOLD_FORCES = ("none", "cost")
+HOLD_FORCES = ("none", "cost", "cost_observer")
 HOLD_SEEDS = tuple(range(10))
 HOLD_HEADER = ("| scenario, controller.force (seeds 0-9, 20 s) | force RMS [N] | force max [N] | torque RMS "
                "[N m] | pos. error RMS [mm] | leader's deviation RMS / max [mm] | force RMS / the paper's "
@@ -244,7 +244,7 @@ HOLD_HEADER = ("| scenario, controller.force (seeds 0-9, 20 s) | force RMS [N] |
 
 
 def hold_rows(scenario: str = "sim-hold", forces=HOLD_FORCES, seeds=HOLD_SEEDS) -> List[str]:
-    """`python -m analysis.hold_study --scenario S --seeds 0-9 --force none cost`: means over
+    """`python -m analysis.hold_study --scenario S --seeds 0-9 --force none cost cost_observer`: means over
     the seeds, and per seed the force RMS over the paper's follower's (`none`, run too)."""
     from analysis.hold_study import study
 
