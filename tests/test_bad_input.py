@@ -15,6 +15,8 @@ HEADER = "t,pelvis_x,pelvis_y,pelvis_z,pelvis_yaw,lfoot_x,lfoot_y,lfoot_z,rfoot_
 ROW0 = "0,0,0,0.9,0,0,0.1,0,0,-0.1,0\n"
 
 # name -> file contents (bytes or text), written into the test's folder
+HOLD_ON = "hold:\n  enabled: true\n"
+
 FILES = {
     "malformed.yaml": "sim: [1, 2\n",
     "unknown.yaml": "controller:\n  bogus: 1\n",
@@ -54,6 +56,15 @@ FILES = {
     "sweep_bad_set.yaml": "settings:\n  - {name: a, set: [controller.nope=1]}\n",
     "sweep_malformed.yaml": "settings: [\n",
     "sweep_negative.yaml": "duration_s: -1\n",
+    # the hold's settings (the `hold` section, controller.force and its settings)
+    "negative_stiffness.yaml": "hold:\n  enabled: true\n  stiffness_n_per_m: -300.0\n",
+    "nan_damping.yaml": "hold:\n  enabled: true\n  damping_n_s_per_m: .nan\n",
+    "text_damping.yaml": "hold:\n  enabled: true\n  damping_n_s_per_m: soft\n",
+    "unknown_hold_key.yaml": "hold:\n  enabled: true\n  stifness_n_per_m: 300.0\n",
+    "bad_force_mode.yaml": "controller:\n  force: costt\n" + HOLD_ON,
+    "force_without_hold.yaml": "controller:\n  force: cost\n",
+    "short_hand.yaml": "hold:\n  enabled: true\n  leader_hand_m: [0.25, -0.1, 0.0]\n",
+    "zero_sensor_period.yaml": "hold:\n  enabled: true\n  sensor: {period_s: 0.0}\n",
 }
 
 # (case id, argv after `python -m pbdr` with {d} the folder, what stderr must name)
@@ -151,6 +162,37 @@ CASES = [
     ("view-missing-arrays", "view {d}/partial", ["partial", "missing arrays"]),
     ("view-bad-html-path", "view {d}/partial --html {d}/no/such/dir/page.html", ["partial"]),
     ("view-port-text", "view {d}/emptyrun --port abc", ["--port"]),
+    # the hold's settings
+    ("file-negative-stiffness", "simulate --scenario {d}/negative_stiffness.yaml",
+     ["negative_stiffness.yaml", "hold.stiffness_n_per_m must be non-negative"]),
+    ("file-nan-damping", "simulate --scenario {d}/nan_damping.yaml",
+     ["nan_damping.yaml", "hold.damping_n_s_per_m must be non-negative"]),
+    ("file-text-damping", "simulate --scenario {d}/text_damping.yaml", ["text_damping.yaml", "hold.damping_n_s_per_m"]),
+    ("file-unknown-hold-key", "simulate --scenario {d}/unknown_hold_key.yaml",
+     ["unknown_hold_key.yaml", "hold.stifness_n_per_m"]),
+    ("file-bad-force-mode", "simulate --scenario {d}/bad_force_mode.yaml",
+     ["bad_force_mode.yaml", "controller.force must be one of", "'costt'"]),
+    ("file-force-without-hold", "simulate --scenario {d}/force_without_hold.yaml",
+     ["force_without_hold.yaml", "controller.force cost needs the hold"]),
+    ("file-short-hand", "simulate --scenario {d}/short_hand.yaml", ["short_hand.yaml", "hold.leader_hand_m"]),
+    ("file-zero-sensor-period", "simulate --scenario {d}/zero_sensor_period.yaml",
+     ["zero_sensor_period.yaml", "hold.sensor.period_s must be positive"]),
+    ("set-negative-stiffness", "simulate --scenario sim-hold --set hold.stiffness_n_per_m=-1",
+     ["--set hold.stiffness_n_per_m=-1", "hold.stiffness_n_per_m must be non-negative"]),
+    ("set-inf-torsion", "simulate --scenario sim-hold --set hold.torsional_damping_nm_s_per_rad=.inf",
+     ["hold.torsional_damping_nm_s_per_rad must be non-negative"]),
+    ("set-text-stiffness", "simulate --scenario sim-hold --set hold.stiffness_n_per_m=stiff",
+     ["--set hold.stiffness_n_per_m=stiff", "hold.stiffness_n_per_m"]),
+    ("set-bad-force-mode", "simulate --scenario sim-hold --set controller.force=magic",
+     ["controller.force must be one of", "'magic'"]),
+    ("set-force-without-hold", "simulate --scenario sim-velocity --set controller.force=admittance",
+     ["controller.force admittance needs the hold"]),
+    ("set-zero-force-weight", "simulate --scenario sim-hold --set controller.force=cost --set controller.force_weight=0",
+     ["controller.force_weight must be positive"]),
+    ("set-negative-quadrature", "simulate --scenario sim-hold --set controller.force_quadrature=-1",
+     ["controller.force_quadrature must be an integer from 0 to 8"]),
+    ("set-negative-noise", "simulate --scenario sim-hold --set hold.sensor.force_noise_std_n=-0.1",
+     ["hold.sensor.force_noise_std_n must be non-negative"]),
 ]
 
 
