@@ -335,7 +335,15 @@ def phase_plane_figure(path: Path, e0=0.4):
             t, e, v, u = ideal_loop(params_of(scenario, profile), e0, 0.0, 4.0)
             ax.plot(100 * e, v, color=color, linewidth=1.2,
                     label=f"{profile} profile: error and velocity, {e0*100:.0f} cm start at rest, 4 s")
-            ax.plot(100 * e[0], v[0], "o", color=color)
+            # the direction of travel: an arrowhead every 0.4 s along the path
+            every = max(1, int(round(0.4 / (t[1] - t[0]))))
+            for k in range(every // 2, len(t) - 1, every):
+                if abs(e[k + 1] - e[k]) < 1e-5 and abs(v[k + 1] - v[k]) < 1e-4:
+                    continue  # at rest: no direction to show
+                ax.annotate("", xy=(100 * e[k + 1], v[k + 1]), xytext=(100 * e[k], v[k]),
+                            arrowprops=dict(arrowstyle="-|>", color=color, lw=0, mutation_scale=11))
+            ax.plot(100 * e[-1], v[-1], "s", color=color, markersize=6, label=f"{profile} profile at 4 s")
+        ax.plot(100 * e0, 0.0, "o", color="black", markersize=6, label=f"start (both): {e0*100:.0f} cm, at rest")
         s = np.linspace(0, e0, 200)
         ax.plot(100 * s, -np.sqrt(2 * a_b * s), "k--", linewidth=0.9,
                 label=f"braking curve v = -sqrt(2 a_b e), a_b = {a_b:.1f} m/s^2 (robust's limit)")
@@ -345,11 +353,12 @@ def phase_plane_figure(path: Path, e0=0.4):
         ax.axhline(-robust.bounds.v_max[0], color="0.6", linewidth=0.8, label="-v_max")
         ax.set_xlabel("error x_robot - x_target [cm]")
         ax.set_ylabel("robot velocity (velocity level: the command) [m/s]")
-        ax.set_title(f"{kind} level, resting target, ideal base (circle: start)")
+        ax.set_title(f"{kind} level, resting target, ideal base")
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1)
         ax.grid(alpha=0.3)
     fig.suptitle("Why the paper profile limit-cycles: it reaches the target too fast to stop (red orbits); "
-                 "the robust one brakes along the curve (blue)", fontsize=10)
+                 "the robust one brakes along the curve (blue)\narrowheads every 0.4 s: the direction of travel",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
