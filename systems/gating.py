@@ -100,7 +100,8 @@ RUN_FIELDS = ("run_h", "run_hh", "run_x", "run_y", "run_th", "run_hx", "run_hy",
 HOLD_FIELDS = ("holding", "hold_x", "hold_y", "hold_th", "holds")
 GateState = namedview("GateState", ("last_seen_t", "accepted_t", "estimate_t", "rejected", "flips", "disagreed",
                                     "reacquired", *RUN_FIELDS, *HOLD_FIELDS))
-_HOLDING = 7 + len(RUN_FIELDS)  # index of "holding"
+_HOLDING = GateState.get_fields().index("holding")
+_HOLDS = GateState.get_fields().index("holds")
 GATE_SIZE = len(GateState.get_fields())
 
 _MAX_VELOCITY = tuple(float(v) for v in GATE_MAX_VELOCITY)
@@ -214,7 +215,7 @@ class InnovationGate:
     @property
     def holds(self) -> int:
         """How often the coasting limit has been reached so far."""
-        return int(self._s[_HOLDING + 4])
+        return int(self._s[_HOLDS])
 
     # -- the gate -------------------------------------------------------------------------
 

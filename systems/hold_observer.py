@@ -35,7 +35,8 @@ The math is in plain functions (`stretch_step`, `stretch_rate`, `frame_from_stre
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from systems.hold import rotate_offset
 
@@ -123,8 +124,15 @@ class HoldObserver(LeafSystem):
         self._state = self.DeclareDiscreteState(np.concatenate([np.zeros(9), [-math.inf]]))
         offset = (float(sensor_offset_s) + 0.5 * self._h) % self._h
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, offset, self._update)
-        self.DeclareVectorOutputPort("predicted_target", 3 * self._N, self._calc_predicted)
-        self.DeclareVectorOutputPort("current_target", 3, self._calc_current)
+        # both target outputs from one evaluation of `corrected_targets` per context change
+        self._targets = self.DeclareCacheEntry(
+            "the corrected (predicted_target, current_target)",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(3 * self._N + 3)), calc=self._calc_targets),
+            prerequisites_of_calc={self.all_sources_ticket()})
+        self.DeclareVectorOutputPort("predicted_target", 3 * self._N, self._calc_predicted,
+                                     prerequisites_of_calc={self._targets.ticket()})
+        self.DeclareVectorOutputPort("current_target", 3, self._calc_current,
+                                     prerequisites_of_calc={self._targets.ticket()})
         self.DeclareVectorOutputPort("stretch", 6, lambda c, o: o.SetFromVector(np.concatenate(self._stretch(c))))
 
     def _update(self, context, discrete_state):
@@ -140,17 +148,18 @@ class HoldObserver(LeafSystem):
         lag = context.get_time() - x[9] if math.isfinite(x[9]) else 0.0
         return x[0:3] + x[3:6] * lag, x[3:6]
 
-    def _corrected(self, context):
+    def _calc_targets(self, context, value):
         s, s_dot = self._stretch(context)
         p, v = frame_from_stretch(self._pose.Eval(context), self._velocity.Eval(context), s, s_dot, self._hand)
-        return corrected_targets(self._predicted.Eval(context), self._current.Eval(context), p, v, self._dt,
-                                 self._delay)
+        predicted, current = corrected_targets(self._predicted.Eval(context), self._current.Eval(context), p, v,
+                                               self._dt, self._delay)
+        value.set_value(np.concatenate([np.asarray(predicted, float).ravel(), np.asarray(current, float).ravel()]))
 
     def _calc_predicted(self, context, output: BasicVector):
-        output.SetFromVector(self._corrected(context)[0])
+        output.SetFromVector(self._targets.Eval(context)[:3 * self._N])
 
     def _calc_current(self, context, output: BasicVector):
-        output.SetFromVector(self._corrected(context)[1])
+        output.SetFromVector(self._targets.Eval(context)[3 * self._N:])
 
 
 def add_hold_observer(builder, **kwargs) -> HoldObserver:
