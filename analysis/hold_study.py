@@ -22,7 +22,7 @@ import numpy as np
 from analysis.run_folder import write_json
 from analysis.runs import simulate
 from diagrams import load_scenario, params
-from diagrams.scenario import ScenarioError
+from diagrams.scenario import FORCE_MODES, ScenarioError
 
 
 def parse_seeds(text: str):
@@ -250,7 +250,7 @@ def load_results(paths):
     merged = {}
     for path in paths:
         merged.update(json.loads(Path(path).read_text()))
-    order = ("none", "cost", "admittance", "cost_admittance", "estimator", "observer", "cost_observer")
+    order = FORCE_MODES
     return {k: merged[k] for k in sorted(merged, key=lambda k: order.index(k) if k in order else len(order))}
 
 
@@ -264,8 +264,7 @@ def pareto_figure(panels, path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6), squeeze=False)
-    order = ("none", "cost", "admittance", "cost_admittance", "estimator", "observer", "cost_observer")
-    style = {force: (f"C{i}", "osD^vPX"[i]) for i, force in enumerate(order)}  # the same in every panel
+    style = {force: (f"C{i}", "osD^vPX"[i]) for i, force in enumerate(FORCE_MODES)}  # the same in every panel
     for ax, (title, results) in zip(axes[0], panels):
         for i, (force, rows) in enumerate(results.items()):
             color, marker = style.get(force, (f"C{7 + i}", "*"))

@@ -234,8 +234,9 @@ def robustness_table() -> str:
     return ROBUSTNESS_HEADER + "\n" + "\n".join(robustness_rows())
 
 
-# The hold's rows: the paper's follower and the force-aware cost, seeds 0-9, 20 s.
-HOLD_FORCES = ("none", "cost", "cost_observer")
+# The hold's rows: the paper's follower, the force-aware follower (cost) and its cost on the
+# estimator's targets alone (cost_predicted), seeds 0-9, 20 s.
+HOLD_FORCES = ("none", "cost_predicted", "cost")
 HOLD_SEEDS = tuple(range(10))
 HOLD_HEADER = ("| scenario, controller.force (seeds 0-9, 20 s) | force RMS [N] | force max [N] | torque RMS "
                "[N m] | pos. error RMS [mm] | leader's deviation RMS / max [mm] | force RMS / the paper's "
@@ -244,7 +245,7 @@ HOLD_HEADER = ("| scenario, controller.force (seeds 0-9, 20 s) | force RMS [N] |
 
 
 def hold_rows(scenario: str = "sim-hold", forces=HOLD_FORCES, seeds=HOLD_SEEDS) -> List[str]:
-    """`python -m analysis.hold_study --scenario S --seeds 0-9 --force none cost cost_observer`: means over
+    """`python -m analysis.hold_study --scenario S --seeds 0-9 --force none cost_predicted cost`: means over
     the seeds, and per seed the force RMS over the paper's follower's (`none`, run too)."""
     from analysis.hold_study import study
 

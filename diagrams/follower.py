@@ -21,10 +21,10 @@ sensor.kind (`follower_inputs`):
     `scan_time` 1 [s] that time stamp (-inf: no scan yet). The perception inside makes the
     measured poses.
   - both: `robot_pose` 3 (x m, y m, theta rad), `robot_velocity` 3 (m/s, m/s, rad/s).
-  - controller.force admittance, cost_admittance, estimator, observer, cost_observer:
+  - controller.force cost, admittance, cost_admittance, estimator, observer (FORCE_MEASURED):
     `measured_wrench` 3 (F_x N, F_y N, tau_z N m, W) the hand's force/torque sensor; the
     targets pass an `systems.admittance.AdmittanceShift` (estimator: a
-    `systems.force_prediction.ForcePrediction`; observer, cost_observer: a
+    `systems.force_prediction.ForcePrediction`; cost, observer: a
     `systems.hold_observer.HoldObserver`, which reads the base state too) on their way to
     the MPC (the exported targets stay the estimator's).
 Exported output ports: `command` 3 (velocity or acceleration of the base by controller.kind),
@@ -42,7 +42,7 @@ from typing import Optional
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from diagrams import params
-from diagrams.scenario import ScenarioConfig
+from diagrams.scenario import FORCE_MEASURED, FORCE_OBSERVED, ScenarioConfig
 from systems.admittance import add_admittance
 from systems.estimator import add_estimator
 from systems.force_prediction import add_force_prediction
@@ -59,13 +59,12 @@ FOLLOWER_OUTPUTS = ("command", "solver_status", "predicted_target", "current_tar
 
 
 FORCE_INPUT = ("measured_wrench",)  # controller.force admittance: the F/T sensor's reading
-FORCE_FOLLOWERS = ("admittance", "cost_admittance", "estimator", "observer", "cost_observer")  # the controller.force values that read it
 
 
 def follower_inputs(sensor_kind: str, force: str = "none") -> tuple:
     """The follower's exported input ports for sensor.kind `sensor_kind` (and controller.force
     `force`: a follower that reads the hold's force has `measured_wrench` too)."""
-    extra = FORCE_INPUT if force in FORCE_FOLLOWERS else ()
+    extra = FORCE_INPUT if force in FORCE_MEASURED else ()
     return (SCANS if sensor_kind == "lrf_scan" else MEASUREMENTS) + BASE_STATE + extra
 
 
@@ -104,11 +103,11 @@ def make_follower_diagram(config: ScenarioConfig):
             builder.ExportInput(estimator.GetInputPort(name), name)
     targets = estimator
     c = config.controller
-    if c.force in FORCE_FOLLOWERS:
+    if c.force in FORCE_MEASURED:
         if c.force == "estimator":
             targets = add_force_prediction(builder, int(c.N), float(c.dt), float(c.d), config.dancer,
                                            config.hold.leader_hand_m)
-        elif c.force in ("observer", "cost_observer"):
+        elif c.force in FORCE_OBSERVED:
             targets = add_hold_observer(builder, **params.hold_observer_params(config))
         else:
             targets = add_admittance(builder, int(c.N), c.admittance_stiffness_n_per_m,

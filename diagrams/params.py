@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from diagrams import recorded
-from diagrams.scenario import ScenarioConfig
+from diagrams.scenario import FORCE_IN_COST, ScenarioConfig
 from systems.estimator import EstimatorParams
 from systems.faults import MEASUREMENT_FAULTS
 from systems.follower_base import CONTROLLER_FAULTS, ControllerParams, FaultWindow
@@ -44,7 +44,7 @@ def hold_params(config: ScenarioConfig) -> HoldParams:
 
 def hold_observer_params(config: ScenarioConfig) -> dict:
     """Keyword arguments of `systems.hold_observer.add_hold_observer` (controller.force
-    observer, cost_observer): the hold's impedance and the robot's hand (the observer's model
+    cost, observer: FORCE_OBSERVED): the hold's impedance and the robot's hand (the observer's model
     of the hold), the F/T sensor's period and offset, and the targets' clock (the sample's
     time, controller.offset_s - sensor.offset_s before the controller's event)."""
     c = config.controller
@@ -136,7 +136,7 @@ def controller_params(config: ScenarioConfig) -> ControllerParams:
     faults = tuple(FaultWindow(f.kind, float(f.start_s), float(f.duration_s))
                    for f in config.sensor.faults if f.kind in CONTROLLER_FAULTS)
     force_cost = None
-    if c.force in ("cost", "cost_admittance", "cost_observer"):
+    if c.force in FORCE_IN_COST:
         args = (command_kind_of_controller(c.kind), int(c.N), float(c.dt), *impedance_vectors(hold_params(config)),
                 float(c.force_weight))
         delay = max(0.0, float(c.offset_s) - float(config.sensor.offset_s))

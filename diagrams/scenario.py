@@ -32,6 +32,16 @@ from systems.lrf_scan_sensor import LrfSensorConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
+# controller.force (ControllerConfig.force; docs/HOLD.md): every follower and what it does
+# with the hold. cost is the force-aware follower of issue 16.
+FORCE_MODES = ("none", "cost", "cost_predicted", "admittance", "cost_admittance", "estimator", "observer")
+# the hold's wrench in the MPC cost (systems/hold_cost.py)
+FORCE_IN_COST = ("cost", "cost_predicted", "cost_admittance")
+# the targets corrected by the hold's stretch seen through the F/T sensor (systems/hold_observer.py)
+FORCE_OBSERVED = ("cost", "observer")
+# the followers that read the F/T sensor (`measured_wrench`)
+FORCE_MEASURED = ("cost", "admittance", "cost_admittance", "estimator", "observer")
+
 
 class _Yaml12FloatLoader(yaml.SafeLoader):
     """SafeLoader that also reads YAML 1.2 floats without a dot, such as 1e-6 (PyYAML's YAML
@@ -110,13 +120,15 @@ class ControllerConfig:
     # robot.servo_lag_s + command_latency_s later (latency the estimator does not see).
     compensate_latency: bool = True
     command_latency_s: float = 0.0
-    # The hold's force (needs hold.enabled unless none): none (the paper's follower),
-    # cost (its predicted wrench in the MPC cost, weight force_weight [1/N^2],
-    # systems/hold_cost.py), admittance (the target shifted by the measured wrench over
-    # admittance_stiffness_n_per_m / admittance_torsion_nm_per_rad, systems/admittance.py),
-    # cost_admittance (both), estimator (model (2)'s force term in the prediction,
-    # systems/force_prediction.py), observer (the targets corrected by the hold's stretch
-    # observed through the F/T sensor, systems/hold_observer.py), cost_observer (cost and observer).
+    # The hold's force (needs hold.enabled unless none; FORCE_MODES): none (the paper's
+    # follower), cost (the hold's wrench in the MPC cost, weight force_weight [1/N^2],
+    # systems/hold_cost.py, predicted from the plan and the targets corrected by the hold's
+    # stretch observed through the F/T sensor, systems/hold_observer.py), cost_predicted (the
+    # same cost on the estimator's targets alone: no force measured), admittance (the target
+    # shifted by the measured wrench over admittance_stiffness_n_per_m /
+    # admittance_torsion_nm_per_rad, systems/admittance.py), cost_admittance (cost_predicted
+    # and admittance), estimator (model (2)'s force term in the prediction,
+    # systems/force_prediction.py), observer (the observer's targets, no force in the cost).
     force: str = "none"
     force_weight: float = 1e-3
     # cost: the wrench's mean square over each period by this many Gauss points per period
@@ -244,7 +256,7 @@ _KINDS = {
     "controller.profile": ("paper", "robust"),
     "estimator.velocity_method": ("filtered", "polyfit", "kalman"),
     "leader.kind": ("synthetic", "recorded"),
-    "controller.force": ("none", "cost", "admittance", "cost_admittance", "estimator", "observer", "cost_observer"),
+    "controller.force": FORCE_MODES,
 }
 
 
@@ -400,7 +412,7 @@ def _validate_force(config: ScenarioConfig) -> None:
     q = c.force_quadrature
     if not (isinstance(q, int) and not isinstance(q, bool) and 0 <= q <= 8):
         raise ScenarioError(f"controller.force_quadrature must be an integer from 0 to 8, got {q!r}")
-    if q and c.force in ("cost", "cost_admittance", "cost_observer") and c.N < 3:
+    if q and c.force in FORCE_IN_COST and c.N < 3:
         raise ScenarioError(f"controller.force_quadrature {q} needs controller.N >= 3, got {c.N}")
 
 

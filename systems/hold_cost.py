@@ -1,4 +1,5 @@
-"""The hold's predicted wrench as a cost of the MPC (issue 16, `controller.force: cost`).
+"""The hold's predicted wrench as a cost of the MPC (issue 16, `controller.force: cost`, on the
+targets of systems/hold_observer.py; `cost_predicted`, on the estimator's).
 
 The paper suggests optimizing the interaction forces within the MPC (Sect. VII). With the
 hold at rest on the tracked frame (systems/hold.py: r_R = r_L - (d, 0)), its wrench on the

@@ -1,6 +1,6 @@
 """The leader's tracked frame seen through the hold: the F/T reading turned into the hold's
 stretch and its rate, and the predicted targets corrected by them
-(`controller.force: observer`, `cost_observer`).
+(`controller.force: cost`, the force-aware follower, and `observer`).
 
 Why: with the force in the MPC cost (systems/hold_cost.py) the force that remains is the
 predicted targets' error, mostly their velocity error: 15 mm/s RMS on sim-hold (the EKF's

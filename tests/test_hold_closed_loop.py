@@ -49,9 +49,9 @@ def test_without_stiffness_and_damping_the_leader_dances_his_plan():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["sim-hold", "sim-hold-acceleration"])
-def test_the_force_cost_lowers_the_force_at_no_worse_tracking(scenario):
+def test_the_predicted_force_cost_lowers_the_force_at_no_worse_tracking(scenario):
     none = _metrics(scenario)
-    cost = _metrics(scenario, "controller.force=cost")
+    cost = _metrics(scenario, "controller.force=cost_predicted")
     assert cost["hold_force_rms_n"] < 0.75 * none["hold_force_rms_n"]
     assert cost["pos_err_rms_m"] <= none["pos_err_rms_m"] * 1.02
     assert cost["bound_violations"] == none["bound_violations"] == 0
@@ -60,11 +60,12 @@ def test_the_force_cost_lowers_the_force_at_no_worse_tracking(scenario):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["sim-hold", "sim-hold-acceleration"])
-def test_the_force_cost_with_the_observed_stretch_halves_the_force(scenario):
-    """The issue's bar: at least halved at no worse tracking, no bound violation (one seed,
-    10 s here; docs/HOLD.md: seeds 0-9, 20 s)."""
+def test_the_force_aware_follower_halves_the_force(scenario):
+    """The issue's bar for controller.force cost (the cost on the observer's targets): at least
+    halved at no worse tracking, no bound violation (one seed, 10 s here; docs/HOLD.md: seeds
+    0-9, 20 s)."""
     none = _metrics(scenario, "sim.duration_s=10")
-    both = _metrics(scenario, "controller.force=cost_observer", "sim.duration_s=10")
+    both = _metrics(scenario, "controller.force=cost", "sim.duration_s=10")
     assert both["hold_force_rms_n"] <= 0.5 * none["hold_force_rms_n"]
     assert both["pos_err_rms_m"] <= none["pos_err_rms_m"]
     assert both["bound_violations"] == none["bound_violations"] == 0

@@ -91,11 +91,15 @@ def test_admittance_shifts_every_target_by_the_wrench():
 
 
 def test_force_settings_and_their_errors():
-    config = load_scenario("sim-hold", ["controller.force=cost"])
-    assert params.controller_params(config).force_cost is not None
-    assert params.controller_params(load_scenario("sim-hold")).force_cost is None
+    for force in ("cost", "cost_predicted", "cost_admittance"):
+        config = load_scenario("sim-hold", [f"controller.force={force}"])
+        assert params.controller_params(config).force_cost is not None
+    for force in ("none", "admittance", "estimator", "observer"):
+        config = load_scenario("sim-hold", [f"controller.force={force}"])
+        assert params.controller_params(config).force_cost is None
     assert "measured_wrench" in follower_inputs("mocap", "admittance")
-    assert "measured_wrench" not in follower_inputs("mocap", "cost")
+    assert "measured_wrench" in follower_inputs("mocap", "cost")  # its targets pass the hold observer
+    assert "measured_wrench" not in follower_inputs("mocap", "cost_predicted")
     with pytest.raises(ScenarioError, match="needs the hold"):
         load_scenario("sim-velocity", ["controller.force=cost"])
     with pytest.raises(ScenarioError, match="controller.force must be one of"):

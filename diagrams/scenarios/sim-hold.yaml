@@ -16,7 +16,7 @@ controller:
   a_max: [3.0, 3.0, 360.0]                          # Table IV
   j_max: [105.0, 105.0, 25200.0]                    # Table IV
   use_jerk: true
-  force: none                                       # the paper's follower; cost | admittance | cost_admittance | estimator | observer | cost_observer (docs/HOLD.md)
+  force: none                                       # the paper's follower; cost (force-aware) | cost_predicted | admittance | cost_admittance | estimator | observer (docs/HOLD.md)
 robot:
   # In hold from the start: the partners take the hold before the music, so the robot starts
   # on the target p_h(0) (the leader at the origin facing +x) with the hold at rest.
