@@ -133,7 +133,8 @@ class FollowerMpc(FollowerBase):
         period; each period only q, l, u are updated;
       - "osqp": Drake's OsqpSolver on the program (a new OSQP workspace on every Solve);
       - "clarabel": Drake's ClarabelSolver (interior point).
-    The unconstrained minimizer is taken without a solver call when it breaks no row; when
+    The unconstrained minimizer is taken without a solver call when it breaks no row (not
+    with DAQP, which returns it exactly after one scan: `backend_for`); when
     OSQP fails (e.g. its iteration cap), the program is re-solved with Clarabel, and only if
     that fails too does the brake fallback run. Faults of `params.faults`: "solver_fail"
     wraps the backend in `qp_backends.FailingBackend`, "nan_target" applies

@@ -624,7 +624,7 @@ SOLVER_NAMES = ("osqp_persistent", "osqp", "clarabel", "daqp")
 
 
 def backend_for(name: str, program, N: int, settings=None, eps_ladder=OSQP_EPS_LADDER,
-                warm_start: str = "shifted", unconstrained_check: bool = True) -> QpBackend:
+                warm_start: str = "shifted", unconstrained_check: bool | None = None) -> QpBackend:
     """The controller's chain for a `controller.solver` name, on `program` (N periods):
 
       - "osqp_persistent": `PersistentOsqpBackend` (Drake's OSQP if the `osqp` package is
@@ -633,8 +633,14 @@ def backend_for(name: str, program, N: int, settings=None, eps_ladder=OSQP_EPS_L
       - "clarabel": `DrakeBackend.clarabel`;
       - "daqp": `DaqpBackend` (ValueError if the `daqp` package is missing), Clarabel where
         it fails;
-    each behind `UnconstrainedCheck` (unless told otherwise). `settings` (OSQP's, default
-    `OSQP_SETTINGS`), `eps_ladder` and `warm_start` are the persistent workspace's.
+    behind `UnconstrainedCheck` where `unconstrained_check` says so; None (default): for
+    every solver but DAQP. The check makes an unconstrained step exact and free for the
+    iterative solvers (OSQP stops at its tolerance, Clarabel's interior point never lands
+    on the minimizer exactly); DAQP's dual active-set method starts from the unconstrained
+    minimizer itself (empty working set) and returns it after its first feasibility scan,
+    exact, so for DAQP the check would only add its product to every constrained step (in
+    the closed loop nearly all: sim-velocity has none unconstrained). `settings` (OSQP's,
+    default `OSQP_SETTINGS`), `eps_ladder` and `warm_start` are the persistent workspace's.
     """
     if name not in SOLVER_NAMES:
         raise ValueError(f"unknown solver {name!r} (one of {', '.join(SOLVER_NAMES)})")
@@ -652,6 +658,8 @@ def backend_for(name: str, program, N: int, settings=None, eps_ladder=OSQP_EPS_L
         if primary is None:
             primary = DrakeBackend.osqp(program, settings)
         backend = RetryBackend(primary, DrakeBackend.clarabel(program))
+    if unconstrained_check is None:
+        unconstrained_check = name != "daqp"
     if not unconstrained_check:
         return backend
     vectors = ProgramVectors(program)

@@ -28,6 +28,7 @@ from diagrams.scenario import ScenarioConfig
 from analysis.runs import simulate
 from systems.mpc import BOUND_BACKOFF, FollowerMpc
 from systems.mpc_qp import AffineUpdate, KinematicBounds, MpcQp, unwrap_headings
+from systems.qp_backends import UnconstrainedCheck
 
 AGREE_RTOL = {"velocity": (1e-5, 1e-5), "acceleration": (5e-3, 1e-3)}  # (every step, 99%)
 BOUND_TOL = 1e-9      # the applied command on u_k's own bounds (it is clipped onto them)
@@ -263,6 +264,23 @@ def test_unconstrained_steps_are_exact_and_print_nothing(solver, capfd):
         mpc.step(target, pose, u1, u1, u2)
     out, _ = capfd.readouterr()
     assert "Polishing" not in out and out == ""
+
+
+def test_daqp_answers_an_unconstrained_step_exactly_without_the_screen():
+    """DAQP's chain has no `UnconstrainedCheck` (`backend_for`): on a step whose unconstrained
+    optimum breaks no row, DAQP itself returns -H^-1 h (to rounding) after one scan."""
+    pytest.importorskip("daqp")
+    config = ScenarioConfig()
+    config.controller.solver = "daqp"
+    mpc = FollowerMpc(params.controller_params(config))
+    assert not isinstance(mpc.backend, UnconstrainedCheck)
+    pose = np.array([0.2, -0.1, 0.3])
+    target = np.tile(pose, 10) + np.kron(np.arange(1, 11), [2e-4, -1e-4, 1e-4])  # 2 cm/s drift
+    u1 = u2 = np.array([0.02, -0.01, 0.01])
+    ubar, ok, iterations = mpc.solve_qp(target, pose, u1, u1, u2)
+    assert ok and iterations == 1
+    H, h, _ = mpc.qp.cost(target, pose, u1, u1)
+    np.testing.assert_allclose(ubar, np.linalg.solve(H, -h), rtol=1e-10, atol=1e-13)
 
 
 def test_daqp_equals_a_tight_clarabel_on_every_recorded_step(recorded):
