@@ -7,10 +7,14 @@ minimiser. The certificate is computed here without DAQP: the rows active at DAQ
 then the multipliers fitted by bounded least squares (scipy's BVLS; lower-bound rows <= 0,
 upper-bound rows >= 0), and the stationarity residual that remains.
 
-Clarabel (interior point, its tolerances at 1e-12, equilibration off: with it on, Clarabel
-stops "AlmostSolved" 3e-4 m/s^2 off on ill-conditioned acceleration steps and Drake reports
-that as a success) is the second solver. It agrees with DAQP to 1e-8 on almost every step;
-on the few where it does not (at most 1e-6), its own point is the less optimal one.
+Clarabel (interior point) is the second solver, set for accuracy: its tolerances (gap,
+feasibility) at 1e-14, with the reduced tolerances at 1e-12 (it may stop there "AlmostSolved"
+when rounding keeps it from 1e-14: the 1e-12 standard is still met), interior-point steps at
+0.8 of the way to the boundary (max_step_fraction; its default 0.99 stalls short of 1e-14 and
+left up to 8.7e-7 between the two on acceleration steps), equilibration off (with it on,
+Clarabel stops 3e-4 m/s^2 off on ill-conditioned acceleration steps). Measured: the two agree
+to 1.8e-10 (velocity) and 1.5e-9 (acceleration) on every step; the test asks 1e-8 on every
+step.
 """
 
 import numpy as np
@@ -65,9 +69,12 @@ def _clarabel(H, h, A, lo, up):
 
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
-    settings.tol_ktratio = 1e-10
-    settings.max_iter = 500
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-14
+    settings.tol_ktratio = 1e-12
+    settings.reduced_tol_gap_abs = settings.reduced_tol_gap_rel = settings.reduced_tol_feas = 1e-12
+    settings.reduced_tol_ktratio = 1e-10
+    settings.max_step_fraction = 0.8
+    settings.max_iter = 2000
     settings.equilibrate_enable = False
     settings.presolve_enable = False
     upper, lower = np.isfinite(up), np.isfinite(lo)
@@ -99,13 +106,10 @@ def test_daqp_is_the_exact_optimum_on_every_step_of_a_60_s_closed_loop(kind):
         violation, residual = kkt_certificate(H, h, A, lo, up, got.x)
         worst_violation, worst_residual = max(worst_violation, violation), max(worst_residual, residual)
         status, x = _clarabel(H, h, A, lo, up)
-        assert status == "Solved"
+        assert status in ("Solved", "AlmostSolved"), status  # 1e-14, or at least 1e-12
         gap = float(np.max(np.abs(x[:3] - got.x[:3])))
         if gap > 1e-8:
             apart.append(gap)
-            # Clarabel's point is feasible to its tolerance and no better than DAQP's
-            f = lambda z: 0.5 * z @ H @ z + h @ z  # noqa: E731
-            assert f(x) >= f(got.x) - 1e-12 * max(1.0, abs(f(got.x)))
     assert worst_violation <= 1e-9 and worst_residual <= 1e-9, (worst_violation, worst_residual)
-    # Clarabel: equal to 1e-8 on 98% of the steps, never more than 1e-6 apart
-    assert len(apart) <= 0.02 * len(inputs) and max(apart, default=0.0) <= 1e-6, (len(apart), max(apart, default=0))
+    # Clarabel: the first command equal to DAQP's to 1e-8 on every step
+    assert not apart, (len(apart), max(apart))
