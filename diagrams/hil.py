@@ -24,6 +24,7 @@ never before the sample is there. The follower's diagram is the one `pbdr simula
 channels.
 """
 
+import collections
 import contextlib
 import dataclasses
 import gc
@@ -470,7 +471,7 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
         with realtime_scheduling(h.realtime_priority, lcm_threads(lcm)):
             rows = _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, h.base_state_wait_s,
                                    wall_start, lambda: _note_receipts(tap.drain(), received),
-                                   idle_lead_s(config))
+                                   idle_lead_s(config), LinkWait(lcm, config.sensor.period_s, h.spin_before_sample_s))
     finally:
         gc.enable()
         _note_receipts(tap.drain(), received)
@@ -486,13 +487,69 @@ FOLLOWER_TIMING_COLUMNS = ("sample_time_s", "kernel_receive_wall_s", "seen_wall_
                            "answered_wall_s")
 
 
+class LinkWait:
+    """How the sample-clocked follower waits on the link for its next sample.
+
+    With spin_s 0 it sleeps on the link (`HandleSubscriptions` with a 10 ms time-out) until a
+    message arrives. With spin_s > 0 it sleeps until spin_s before the next sample's earliest
+    arrival, then polls the link without sleeping (`HandleSubscriptions(0)`) until the sample
+    is there or spin_s after that arrival was due (then it sleeps on the link again): a CPU
+    that has slept since the last answer starts the next one halted and cold (a VM's idle
+    vCPU: measured, the answer 1.2-1.5 ms instead of 0.9 ms back to back). The earliest
+    arrival is the sample's time stamp a period after the last one's, plus the smallest
+    delay (wall time seen less time stamp) of the last `window` samples: the link's own
+    clock offset and transit, learnt as it runs, with no assumption about either.
+
+    Args:
+        lcm: the DrakeLcm to poll.
+        period_s: the samples' period (sensor.period_s).
+        spin_s: hil.spin_before_sample_s.
+        window: how many recent samples the earliest delay is taken over.
+    """
+
+    def __init__(self, lcm, period_s: float, spin_s: float, window: int = 100):
+        self._lcm = lcm
+        self._period_s = float(period_s)
+        self._spin_s = float(spin_s)
+        self._delays = collections.deque(maxlen=window)
+        self._due = math.inf  # wall time the next sample can arrive at (inf: not known yet)
+        self.spun_s = 0.0  # wall seconds spent polling (the busy-wait's CPU cost)
+
+    def answered(self, time_stamp_s: float, seen_wall_s: float) -> None:
+        """Notes a sample (its time stamp, the wall time the loop saw it) once it is answered."""
+        if self._spin_s > 0.0:
+            self._delays.append(seen_wall_s - time_stamp_s)
+            self._due = time_stamp_s + self._period_s + min(self._delays)
+
+    def wait(self) -> None:
+        """Takes in what has arrived on the link, waiting for it at most 10 ms."""
+        if self._due == math.inf:  # not spinning, or no sample yet
+            self._lcm.HandleSubscriptions(10)
+            return
+        now = time.time()
+        spin_from = self._due - self._spin_s
+        if now < spin_from:  # asleep until the busy-wait starts (woken by any message)
+            ms = int(1000.0 * (spin_from - now))
+            if ms >= 1:
+                self._lcm.HandleSubscriptions(min(ms, 10))
+                return
+            time.sleep(spin_from - now)
+            now = time.time()
+        if now < self._due + self._spin_s:
+            self._lcm.HandleSubscriptions(0)
+            self.spun_s += time.time() - now
+        else:  # the sample is late beyond the busy-wait: asleep on the link
+            self._lcm.HandleSubscriptions(10)
+
+
 def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_state_wait_s, wall_start,
-                    after_answer: Optional[Callable[[], None]] = None, idle_lead_s: float = 0.0):
-    """`run_sample_clocked`'s loop: wait on the link, advance at each new sample of `trigger`;
-    `after_answer` (reading the trigger channel's arrival tap, so its buffer never fills) is
-    called after each answer; then the clock goes on to idle_lead_s past the sample (short of
-    the next sample: `idle_lead_s`), so that only the sample's own events lie between its
-    arrival and its answer.
+                    after_answer: Optional[Callable[[], None]] = None, idle_lead_s: float = 0.0,
+                    link_wait: Optional[LinkWait] = None):
+    """`run_sample_clocked`'s loop: wait on the link (`link_wait`; None: asleep on it), advance
+    at each new sample of `trigger`; `after_answer` (reading the trigger channel's arrival
+    tap, so its buffer never fills) is called after each answer; then the clock goes on to
+    idle_lead_s past the sample (short of the next sample: `idle_lead_s`), so that only the
+    sample's own events lie between its arrival and its answer.
 
     Returns:
         per answered sample [time stamp, nan, seen, base state in, answered] (wall times:
@@ -502,8 +559,9 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
     context = simulator.get_context()
     done = -math.inf
     rows = []
+    wait = LinkWait(lcm, 0.0, 0.0) if link_wait is None else link_wait
     while context.get_time() < duration_s:
-        lcm.HandleSubscriptions(10)
+        wait.wait()
         t = newest[trigger]
         if t > done:
             seen = time.time()
@@ -514,6 +572,7 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
             done = t
             simulator.AdvanceTo(min(t + lead_s, duration_s))
             rows.append((t, math.nan, seen, ready, time.time()))
+            wait.answered(t, seen)
             if after_answer is not None:
                 after_answer()
             # the period's remaining events (the logger's at the period's start among them)

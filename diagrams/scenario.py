@@ -188,6 +188,14 @@ class HilConfig:
     # steps, so the world ticks this often to apply a command within this long of its
     # arrival (the follower needs no tick: it waits on the link).
     poll_period_s: float = 0.0002
+    # The sample-clocked follower busy-waits on the link (polling it without sleeping) from
+    # this long before its next sample can arrive (the smallest arrival delay of recent
+    # samples after their time stamp, a sensor period on), at most twice this long a period,
+    # so that its CPU is awake when the sample comes: a process that sleeps until then finds
+    # its CPU halted and its caches cold (a VM's idle vCPU), and answers later. 0 = sleep
+    # on the link until the sample arrives. Its cost: up to twice this much of one core per
+    # sensor period.
+    spin_before_sample_s: float = 0.0
 
 
 @dataclasses.dataclass
@@ -408,7 +416,8 @@ def _validate_hil(hil: HilConfig) -> None:
     if not (isinstance(hil.lcm_url, str) and "://" in hil.lcm_url):
         raise ScenarioError(f"hil.lcm_url must be an LCM URL such as udpm://239.255.76.67:7667?ttl=0, got {hil.lcm_url!r}")
     for key in ("publish_delay_s", "sample_offset_s", "estimator_offset_s", "controller_offset_s",
-                "base_state_wait_s", "actuation_delay_s", "start_delay_s", "follower_pacing_lead_s"):
+                "base_state_wait_s", "actuation_delay_s", "start_delay_s", "follower_pacing_lead_s",
+                "spin_before_sample_s"):
         value = getattr(hil, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ScenarioError(f"hil.{key} must be non-negative, got {value!r}")

@@ -323,3 +323,60 @@ def test_the_idle_follower_stops_its_clock_after_its_answer_and_short_of_the_nex
     # past the command's publication (the answer), before the next sample can be stamped:
     # the next sample's events never run before it has arrived
     assert answer_lead_s(config) < idle < config.sensor.period_s
+
+
+class _CountingLink:
+    """A stand-in for DrakeLcm that records the time-outs it is polled with."""
+
+    def __init__(self):
+        self.timeouts = []
+
+    def HandleSubscriptions(self, timeout_millis):
+        self.timeouts.append(timeout_millis)
+        return 0
+
+
+def test_the_follower_busy_waits_only_around_its_next_samples_earliest_arrival():
+    import time
+
+    from diagrams.hil import LinkWait
+
+    period, spin = 0.05, 0.01
+    # spinning off: always asleep on the link (10 ms), whatever it has seen
+    link = _CountingLink()
+    wait = LinkWait(link, period, 0.0)
+    wait.answered(0.0, time.time() - period)
+    wait.wait()
+    assert link.timeouts == [10] and wait.spun_s == 0.0
+    # no sample yet: asleep on the link
+    link = _CountingLink()
+    LinkWait(link, period, spin).wait()
+    assert link.timeouts == [10]
+    # the next sample due a period after the last one's stamp plus its delay (here 15 ms on):
+    # asleep (woken by any message) until spin_s before that, 5 ms on
+    link = _CountingLink()
+    wait = LinkWait(link, period, spin)
+    wait.answered(0.0, time.time() - period + 0.015)
+    wait.wait()
+    assert len(link.timeouts) == 1 and 1 <= link.timeouts[0] <= 5
+    # due now: polling without sleeping, its time counted
+    link = _CountingLink()
+    wait = LinkWait(link, period, spin)
+    wait.answered(0.0, time.time() - period)
+    wait.wait()
+    assert link.timeouts == [0] and wait.spun_s >= 0.0
+    # due 30 ms ago (beyond the busy-wait's spin_s after): asleep on the link again
+    link = _CountingLink()
+    wait = LinkWait(link, period, spin)
+    wait.answered(0.0, time.time() - period - 0.03)
+    wait.wait()
+    assert link.timeouts == [10]
+    # the earliest arrival is the smallest delay of recent samples: a later, slower sample
+    # does not move it later (due = 0.01 + period + the first delay = 20 ms ago: late)
+    link = _CountingLink()
+    wait = LinkWait(link, period, spin)
+    now = time.time()
+    wait.answered(0.0, now - 0.08)
+    wait.answered(0.01, now)
+    wait.wait()
+    assert link.timeouts == [10]
