@@ -28,7 +28,7 @@ import numpy as np
 from analysis.metrics import compute_metrics
 from analysis.run_folder import RunFolderError, provenance, write_json
 from diagrams.hil import (FOLLOWER_TIMING_COLUMNS, build_world, command_arrivals, lcm_interface, lcm_threads,
-                          run_realtime, sensor_link)
+                          run_realtime, sensor_link, world_spin)
 from diagrams.lcm_tap import ArrivalTap
 from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
@@ -227,7 +227,8 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     try:
         log = run_realtime(world, duration, start_at=start_at, seed=scenario.sim.seed, monitor=monitor,
                            should_stop=follower_failed, integrator=simulator_config(scenario),
-                           priority=scenario.hil.realtime_priority, helper_threads=lcm_threads(lcm))
+                           priority=scenario.hil.realtime_priority, helper_threads=lcm_threads(lcm),
+                           spin=world_spin(scenario))
     finally:
         if child.poll() is None and killed[0]:
             child.kill()

@@ -32,7 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.runs import simulate  # noqa: E402
-from diagrams.hil import answer_lead_s, build_follower_side, idle_lead_s, over_lcm  # noqa: E402
+from diagrams.hil import LINK_POLL_S, answer_lead_s, build_follower_side, idle_lead_s, over_lcm  # noqa: E402
 from diagrams.scenario import load_scenario  # noqa: E402
 from systems.lcm_signal import encode  # noqa: E402
 
@@ -90,8 +90,11 @@ def main(argv=None) -> int:
             if gap > spin:
                 time.sleep((gap - spin) / 1000.0)
             if spin > 0:  # the last part of the wait polling the link, as LinkWait does
-                spin_until = time.perf_counter() + spin / 1000.0
-                while time.perf_counter() < spin_until:
+                spin_until = time.time() + spin / 1000.0
+                while time.time() < spin_until:
+                    poll_at = time.time() + LINK_POLL_S
+                    while time.time() < poll_at:
+                        pass
                     lcm.HandleSubscriptions(0)
             lcm.Publish("PBDR_MEASUREMENT", measurement)
             lcm.Publish("PBDR_BASE_STATE", base)

@@ -327,7 +327,7 @@ def side_log(side: LcmSide, simulator, wall_start: float) -> dict:
 
 def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] = None, seed: int = 0,
                  monitor: Optional[Callable] = None, should_stop: Optional[Callable[[], bool]] = None,
-                 integrator=None, priority: int = 0, helper_threads=()) -> dict:
+                 integrator=None, priority: int = 0, helper_threads=(), spin: Optional["SpinPacing"] = None) -> dict:
     """Simulates one side in real time and returns its log.
 
     Args:
@@ -341,6 +341,8 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
             `diagrams.simulate.simulator_config(scenario)`), None: Drake's default.
         priority: SCHED_FIFO priority while it runs (`realtime_scheduling`; 0: none).
         helper_threads: thread ids run one priority above (`lcm_threads` of its DrakeLcm).
+        spin: the steps shortly before given moments paced by a busy-wait (`SpinPacing`:
+            the world's samples, hil.world_spin_before_sample_s); None: the simulator's sleep.
 
     Returns:
         dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
@@ -354,10 +356,13 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
         ApplySimulatorConfig(integrator, simulator)
     simulator.set_target_realtime_rate(1.0)
     stopped = [False]
+    paced_from = [None]  # the wall time of simulated 0, once the real-time pacing counts
 
     def on_step(root_context):
         if monitor is not None:
             monitor(root_context)
+        if spin is not None and paced_from[0] is not None:
+            spin.pace(root_context.get_time(), paced_from[0])
         if should_stop is not None and should_stop():
             stopped[0] = True
             return EventStatus.ReachedTermination(None, "stopped")
@@ -371,6 +376,7 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     # simulated 0 = wall start_at on both sides.
     simulator.ResetStatistics()
     wall_start = time.time()
+    paced_from[0] = wall_start
     # No garbage-collection pauses (a few ms each) inside a real-time run; collected after.
     gc.collect()
     gc.disable()
@@ -380,6 +386,49 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     finally:
         gc.enable()
     return side_log(side, simulator, wall_start)
+
+
+class SpinPacing:
+    """Real-time pacing by a busy-wait shortly before given moments (a simulator monitor's
+    part, `run_realtime`'s `spin`): a step that starts within spin_s before a moment
+    offset_s + k period_s waits for its wall time polling the clock, not in the simulator's
+    sleep, so the step at the moment (the world's sample, its encoding and publication)
+    runs on a CPU that is awake and has not given its caches to other work (a VM's idle vCPU
+    halts). Steps at other times are paced by the simulator as before.
+
+    Args:
+        period_s, offset_s: the moments (sensor.period_s, the sample's offset over LCM).
+        spin_s: how long before each moment (hil.world_spin_before_sample_s); 0: never.
+    """
+
+    def __init__(self, period_s: float, offset_s: float, spin_s: float):
+        self._period_s = float(period_s)
+        self._offset_s = float(offset_s)
+        self._spin_s = float(spin_s)
+        self.spun_s = 0.0  # wall seconds spent polling (the busy-wait's CPU cost)
+
+    def before_moment(self, t: float) -> bool:
+        """Whether simulated time t is within spin_s before a moment (or at one)."""
+        to_next = (self._offset_s - t) % self._period_s
+        return to_next <= self._spin_s or to_next >= self._period_s - 1e-9
+
+    def pace(self, t: float, wall_start: float) -> None:
+        """After a step ending at simulated t (the next step's start): if t is within spin_s
+        before a moment, polls the wall clock until wall_start + t."""
+        if self._spin_s <= 0.0 or not self.before_moment(t):
+            return
+        started = now = time.time()
+        due = wall_start + t
+        while now < due:
+            now = time.time()
+        self.spun_s += now - started
+
+
+def world_spin(config: ScenarioConfig) -> Optional[SpinPacing]:
+    """The world's busy-wait before each of its samples (hil.world_spin_before_sample_s;
+    None when 0)."""
+    spin = config.hil.world_spin_before_sample_s
+    return SpinPacing(config.sensor.period_s, over_lcm(config).sensor.offset_s, spin) if spin > 0 else None
 
 
 def answer_lead_s(config: ScenarioConfig) -> float:
@@ -487,12 +536,17 @@ FOLLOWER_TIMING_COLUMNS = ("sample_time_s", "kernel_receive_wall_s", "seen_wall_
                            "answered_wall_s")
 
 
+# How often the follower's busy-wait looks at the link (`LinkWait`).
+LINK_POLL_S = 0.00002
+
+
 class LinkWait:
     """How the sample-clocked follower waits on the link for its next sample.
 
     With spin_s 0 it sleeps on the link (`HandleSubscriptions` with a 10 ms time-out) until a
     message arrives. With spin_s > 0 it sleeps until spin_s before the next sample's earliest
-    arrival, then polls the link without sleeping (`HandleSubscriptions(0)`) until the sample
+    arrival, then polls the link without sleeping (`HandleSubscriptions(0)` every LINK_POLL_S,
+    the clock in between) until the sample
     is there or spin_s after that arrival was due (then it sleeps on the link again): a CPU
     that has slept since the last answer starts the next one halted and cold (a VM's idle
     vCPU: measured, the answer 1.2-1.5 ms instead of 0.9 ms back to back). The earliest
@@ -536,6 +590,12 @@ class LinkWait:
             time.sleep(spin_from - now)
             now = time.time()
         if now < self._due + self._spin_s:
+            # the clock (no system call) for POLL_S, then the link once: a system call per
+            # poll flushes the CPU's predictors (measured: polling the link back to back made
+            # the answer 0.15 ms slower than sleeping)
+            until = now + LINK_POLL_S
+            while time.time() < until:
+                pass
             self._lcm.HandleSubscriptions(0)
             self.spun_s += time.time() - now
         else:  # the sample is late beyond the busy-wait: asleep on the link

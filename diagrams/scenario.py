@@ -196,6 +196,11 @@ class HilConfig:
     # on the link until the sample arrives. Its cost: up to twice this much of one core per
     # sensor period.
     spin_before_sample_s: float = 0.0
+    # The world's steps that start this long before each of its samples are paced by a
+    # busy-wait on the wall clock instead of the simulator's sleep, so that the sample, its
+    # encoding and publication run on an awake CPU (diagrams/hil.py, SpinPacing). 0 = the
+    # simulator's sleep throughout. Its cost: up to this much of one core per sensor period.
+    world_spin_before_sample_s: float = 0.0
 
 
 @dataclasses.dataclass
@@ -417,7 +422,7 @@ def _validate_hil(hil: HilConfig) -> None:
         raise ScenarioError(f"hil.lcm_url must be an LCM URL such as udpm://239.255.76.67:7667?ttl=0, got {hil.lcm_url!r}")
     for key in ("publish_delay_s", "sample_offset_s", "estimator_offset_s", "controller_offset_s",
                 "base_state_wait_s", "actuation_delay_s", "start_delay_s", "follower_pacing_lead_s",
-                "spin_before_sample_s"):
+                "spin_before_sample_s", "world_spin_before_sample_s"):
         value = getattr(hil, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ScenarioError(f"hil.{key} must be non-negative, got {value!r}")

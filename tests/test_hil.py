@@ -380,3 +380,26 @@ def test_the_follower_busy_waits_only_around_its_next_samples_earliest_arrival()
     wait.answered(0.01, now)
     wait.wait()
     assert link.timeouts == [10]
+
+
+def test_the_worlds_busy_wait_paces_only_the_steps_just_before_its_samples():
+    import time
+
+    from diagrams.hil import SpinPacing, over_lcm, world_spin
+
+    pacing = SpinPacing(period_s=0.01, offset_s=0.005, spin_s=0.001)
+    # the steps starting in the last ms before a sample, and the sample's own
+    assert pacing.before_moment(0.0045) and pacing.before_moment(0.005) and pacing.before_moment(1.015)
+    assert pacing.before_moment(0.0050000000001)  # rounding at the moment itself
+    assert not pacing.before_moment(0.0038) and not pacing.before_moment(0.0052) and not pacing.before_moment(0.01)
+    # a step before a sample waits for its wall time; any other step returns at once
+    wall_start = time.time()
+    pacing.pace(0.0048, wall_start - 0.0048 + 0.02)  # due 20 ms from now
+    assert time.time() - wall_start >= 0.02 and pacing.spun_s > 0.015
+    started = time.time()
+    pacing.pace(0.003, started)  # not before a sample (due 3 ms on): no wait
+    assert time.time() - started < 0.002
+    config = load_scenario("sim-velocity")
+    assert world_spin(config) is None  # off by default
+    spin = world_spin(load_scenario("sim-velocity", ["hil.world_spin_before_sample_s=0.001"]))
+    assert spin.before_moment(over_lcm(config).sensor.offset_s)
