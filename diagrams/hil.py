@@ -553,6 +553,9 @@ class LinkWait:
     arrival is the sample's time stamp a period after the last one's, plus the smallest
     delay (wall time seen less time stamp) of the last `window` samples: the link's own
     clock offset and transit, learnt as it runs, with no assumption about either.
+    Measured (`pbdr hil` runs on the 2-core VM beside other load, results-hil.md): the loop
+    sees the sample 0.02-0.05 ms sooner, but the answer takes 0.15 ms longer, for 10% of a
+    core; hence off by default (hil.spin_before_sample_s 0).
 
     Args:
         lcm: the DrakeLcm to poll.
@@ -590,9 +593,8 @@ class LinkWait:
             time.sleep(spin_from - now)
             now = time.time()
         if now < self._due + self._spin_s:
-            # the clock (no system call) for POLL_S, then the link once: a system call per
-            # poll flushes the CPU's predictors (measured: polling the link back to back made
-            # the answer 0.15 ms slower than sleeping)
+            # the clock (a vDSO call, no system call) for LINK_POLL_S, then the link once:
+            # not a system call per turn while it waits
             until = now + LINK_POLL_S
             while time.time() < until:
                 pass
