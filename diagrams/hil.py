@@ -545,17 +545,17 @@ class LinkWait:
 
     With spin_s 0 it sleeps on the link (`HandleSubscriptions` with a 10 ms time-out) until a
     message arrives. With spin_s > 0 it sleeps until spin_s before the next sample's earliest
-    arrival, then polls the link without sleeping (`HandleSubscriptions(0)` every LINK_POLL_S,
-    the clock in between) until the sample
-    is there or spin_s after that arrival was due (then it sleeps on the link again): a CPU
-    that has slept since the last answer starts the next one halted and cold (a VM's idle
-    vCPU: measured, the answer 1.2-1.5 ms instead of 0.9 ms back to back). The earliest
+    arrival, then polls the link without sleeping (`HandleSubscriptions(0)` every
+    LINK_POLL_S, the clock in between) until the sample is there or spin_s after that arrival
+    was due (then it sleeps on the link again). Why: a CPU that has slept since the last
+    answer starts the next one halted and cold (a VM's idle vCPU; on a quiet machine the
+    answer took 1.2-1.5 ms in `pbdr hil`, 0.9 ms back to back in one process). The earliest
     arrival is the sample's time stamp a period after the last one's, plus the smallest
     delay (wall time seen less time stamp) of the last `window` samples: the link's own
     clock offset and transit, learnt as it runs, with no assumption about either.
     Measured (`pbdr hil` runs on the 2-core VM beside other load, results-hil.md): the loop
-    sees the sample 0.02-0.05 ms sooner, but the answer takes 0.15 ms longer, for 10% of a
-    core; hence off by default (hil.spin_before_sample_s 0).
+    sees the sample 0.02-0.05 ms sooner, but the answer took 0.03-0.19 ms longer in 6 of 8
+    interleaved pairs, for 10% of a core; hence off by default (hil.spin_before_sample_s 0).
 
     Args:
         lcm: the DrakeLcm to poll.

@@ -194,12 +194,16 @@ class HilConfig:
     # so that its CPU is awake when the sample comes: a process that sleeps until then finds
     # its CPU halted and its caches cold (a VM's idle vCPU), and answers later. 0 = sleep
     # on the link until the sample arrives. Its cost: up to twice this much of one core per
-    # sensor period.
+    # sensor period. Off by default: at 0.001 on the 2-core VM beside other load the loop saw
+    # each sample 0.02-0.05 ms sooner but answered 0.03-0.19 ms slower (6 of 8 interleaved
+    # pairs), for 10% of a core (diagrams/hil.py, LinkWait); for an A/B on a quiet machine.
     spin_before_sample_s: float = 0.0
     # The world's steps that start this long before each of its samples are paced by a
     # busy-wait on the wall clock instead of the simulator's sleep, so that the sample, its
     # encoding and publication run on an awake CPU (diagrams/hil.py, SpinPacing). 0 = the
     # simulator's sleep throughout. Its cost: up to this much of one core per sensor period.
+    # Off by default: at 0.001 the world's publication was 0.02-0.05 ms sooner (within the
+    # runs' noise beside other load), for 5% of a core.
     world_spin_before_sample_s: float = 0.0
 
 
