@@ -395,8 +395,9 @@ class SpinPacing:
     sleep, so the step at the moment (the world's sample, its encoding and publication)
     runs on a CPU that is awake and has not given its caches to other work (a VM's idle vCPU
     halts). Steps at other times are paced by the simulator as before. Measured at 1 ms
-    (hil.world_spin_before_sample_s, on by default): command latency lower at p50 and p99 in
-    each of 5 interleaved pairs of `pbdr hil` runs, for 5-7% of a core (results-hil.md).
+    (hil.world_spin_before_sample_s, off by default): command latency lower at p50 and p99 in
+    6 of 8 interleaved pairs of `pbdr hil` runs, higher in 2, for 5-7% of a core
+    (results-hil.md).
 
     Args:
         period_s, offset_s: the moments (sensor.period_s, the sample's offset over LCM).

@@ -202,12 +202,11 @@ class HilConfig:
     # busy-wait on the wall clock instead of the simulator's sleep, so that the sample, its
     # encoding and publication run on an awake CPU (diagrams/hil.py, SpinPacing). 0 = the
     # simulator's sleep throughout. Its cost: up to this much of one core per sensor period
-    # (10%; measured 5-7% of a core, the world's CPU 11.0-11.4 s instead of 9.5-10.6 s a 20 s
-    # run). Measured at 0.001 against 0 in 5 interleaved pairs of 20 s sim-velocity runs on
-    # the shared 2-core VM (load 0.4-4.6): command latency lower in all 5 at p50 (by 0.04-0.62
-    # ms) and at p99 (by 0.08-0.74 ms; results-hil.md). Only the world's own process spins
-    # (SCHED_FIFO 20, its LCM receive thread above it): nothing of the follower's waits on it.
-    world_spin_before_sample_s: float = 0.001
+    # (measured 5-7% of a core at 0.001). Off by default: at 0.001 against 0, in 8
+    # interleaved pairs of 20 s sim-velocity runs on the shared 2-core VM (load 0.4-4.6), the
+    # command latency was lower in 6 at p50 and p99 and higher in 2 (results-hil.md): not
+    # clearly better than the runs' noise there; for an A/B on a quiet machine.
+    world_spin_before_sample_s: float = 0.0
 
 
 @dataclasses.dataclass

@@ -400,7 +400,7 @@ def test_the_worlds_busy_wait_paces_only_the_steps_just_before_its_samples():
     pacing.pace(0.003, started)  # not before a sample (due 3 ms on): no wait
     assert time.time() - started < 0.002
     config = load_scenario("sim-velocity")
-    assert world_spin(load_scenario("sim-velocity", ["hil.world_spin_before_sample_s=0"])) is None  # off
-    spin = world_spin(config)  # on by default, before each sample over LCM
+    assert world_spin(config) is None  # off by default
+    spin = world_spin(load_scenario("sim-velocity", ["hil.world_spin_before_sample_s=0.001"]))
     assert spin.before_moment(over_lcm(config).sensor.offset_s)
     assert not spin.before_moment(over_lcm(config).sensor.offset_s + 0.5 * config.sensor.period_s)
