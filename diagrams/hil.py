@@ -24,6 +24,7 @@ never before the sample is there. The follower's diagram is the one `pbdr simula
 channels.
 """
 
+import collections
 import contextlib
 import dataclasses
 import gc
@@ -326,7 +327,7 @@ def side_log(side: LcmSide, simulator, wall_start: float) -> dict:
 
 def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] = None, seed: int = 0,
                  monitor: Optional[Callable] = None, should_stop: Optional[Callable[[], bool]] = None,
-                 integrator=None, priority: int = 0, helper_threads=()) -> dict:
+                 integrator=None, priority: int = 0, helper_threads=(), spin: Optional["SpinPacing"] = None) -> dict:
     """Simulates one side in real time and returns its log.
 
     Args:
@@ -340,6 +341,8 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
             `diagrams.simulate.simulator_config(scenario)`), None: Drake's default.
         priority: SCHED_FIFO priority while it runs (`realtime_scheduling`; 0: none).
         helper_threads: thread ids run one priority above (`lcm_threads` of its DrakeLcm).
+        spin: the steps shortly before given moments paced by a busy-wait (`SpinPacing`:
+            the world's samples, hil.world_spin_before_sample_s); None: the simulator's sleep.
 
     Returns:
         dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
@@ -353,10 +356,13 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
         ApplySimulatorConfig(integrator, simulator)
     simulator.set_target_realtime_rate(1.0)
     stopped = [False]
+    paced_from = [None]  # the wall time of simulated 0, once the real-time pacing counts
 
     def on_step(root_context):
         if monitor is not None:
             monitor(root_context)
+        if spin is not None and paced_from[0] is not None:
+            spin.pace(root_context.get_time(), paced_from[0])
         if should_stop is not None and should_stop():
             stopped[0] = True
             return EventStatus.ReachedTermination(None, "stopped")
@@ -370,6 +376,7 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     # simulated 0 = wall start_at on both sides.
     simulator.ResetStatistics()
     wall_start = time.time()
+    paced_from[0] = wall_start
     # No garbage-collection pauses (a few ms each) inside a real-time run; collected after.
     gc.collect()
     gc.disable()
@@ -379,6 +386,52 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     finally:
         gc.enable()
     return side_log(side, simulator, wall_start)
+
+
+class SpinPacing:
+    """Real-time pacing by a busy-wait shortly before given moments (a simulator monitor's
+    part, `run_realtime`'s `spin`): a step that starts within spin_s before a moment
+    offset_s + k period_s waits for its wall time polling the clock, not in the simulator's
+    sleep, so the step at the moment (the world's sample, its encoding and publication)
+    runs on a CPU that is awake and has not given its caches to other work (a VM's idle vCPU
+    halts). Steps at other times are paced by the simulator as before. Measured at 1 ms
+    (hil.world_spin_before_sample_s, off by default): command latency lower at p50 and p99 in
+    6 of 8 interleaved pairs of `pbdr hil` runs, higher in 2, for 5-7% of a core
+    (results-hil.md).
+
+    Args:
+        period_s, offset_s: the moments (sensor.period_s, the sample's offset over LCM).
+        spin_s: how long before each moment (hil.world_spin_before_sample_s); 0: never.
+    """
+
+    def __init__(self, period_s: float, offset_s: float, spin_s: float):
+        self._period_s = float(period_s)
+        self._offset_s = float(offset_s)
+        self._spin_s = float(spin_s)
+        self.spun_s = 0.0  # wall seconds spent polling (the busy-wait's CPU cost)
+
+    def before_moment(self, t: float) -> bool:
+        """Whether simulated time t is within spin_s before a moment (or at one)."""
+        to_next = (self._offset_s - t) % self._period_s
+        return to_next <= self._spin_s or to_next >= self._period_s - 1e-9
+
+    def pace(self, t: float, wall_start: float) -> None:
+        """After a step ending at simulated t (the next step's start): if t is within spin_s
+        before a moment, polls the wall clock until wall_start + t."""
+        if self._spin_s <= 0.0 or not self.before_moment(t):
+            return
+        started = now = time.time()
+        due = wall_start + t
+        while now < due:
+            now = time.time()
+        self.spun_s += now - started
+
+
+def world_spin(config: ScenarioConfig) -> Optional[SpinPacing]:
+    """The world's busy-wait before each of its samples (hil.world_spin_before_sample_s;
+    None when 0)."""
+    spin = config.hil.world_spin_before_sample_s
+    return SpinPacing(config.sensor.period_s, over_lcm(config).sensor.offset_s, spin) if spin > 0 else None
 
 
 def answer_lead_s(config: ScenarioConfig) -> float:
@@ -470,7 +523,7 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
         with realtime_scheduling(h.realtime_priority, lcm_threads(lcm)):
             rows = _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, h.base_state_wait_s,
                                    wall_start, lambda: _note_receipts(tap.drain(), received),
-                                   idle_lead_s(config))
+                                   idle_lead_s(config), LinkWait(lcm, config.sensor.period_s, h.spin_before_sample_s))
     finally:
         gc.enable()
         _note_receipts(tap.drain(), received)
@@ -486,13 +539,82 @@ FOLLOWER_TIMING_COLUMNS = ("sample_time_s", "kernel_receive_wall_s", "seen_wall_
                            "answered_wall_s")
 
 
+# How often the follower's busy-wait looks at the link (`LinkWait`).
+LINK_POLL_S = 0.00002
+
+
+class LinkWait:
+    """How the sample-clocked follower waits on the link for its next sample.
+
+    With spin_s 0 it sleeps on the link (`HandleSubscriptions` with a 10 ms time-out) until a
+    message arrives. With spin_s > 0 it sleeps until spin_s before the next sample's earliest
+    arrival, then polls the link without sleeping (`HandleSubscriptions(0)` every
+    LINK_POLL_S, the clock in between) until the sample is there or spin_s after that arrival
+    was due (then it sleeps on the link again). Why: a CPU that has slept since the last
+    answer starts the next one halted and cold (a VM's idle vCPU; on a quiet machine the
+    answer took 1.2-1.5 ms in `pbdr hil`, 0.9 ms back to back in one process). The earliest
+    arrival is the sample's time stamp a period after the last one's, plus the smallest
+    delay (wall time seen less time stamp) of the last `window` samples: the link's own
+    clock offset and transit, learnt as it runs, with no assumption about either.
+    Measured (`pbdr hil` runs on the 2-core VM beside other load, results-hil.md): the loop
+    sees the sample 0.02-0.05 ms sooner, but the answer took 0.03-0.19 ms longer in 6 of 8
+    interleaved pairs, for 10% of a core; hence off by default (hil.spin_before_sample_s 0).
+
+    Args:
+        lcm: the DrakeLcm to poll.
+        period_s: the samples' period (sensor.period_s).
+        spin_s: hil.spin_before_sample_s.
+        window: how many recent samples the earliest delay is taken over.
+    """
+
+    def __init__(self, lcm, period_s: float, spin_s: float, window: int = 100):
+        self._lcm = lcm
+        self._period_s = float(period_s)
+        self._spin_s = float(spin_s)
+        self._delays = collections.deque(maxlen=window)
+        self._due = math.inf  # wall time the next sample can arrive at (inf: not known yet)
+        self.spun_s = 0.0  # wall seconds spent polling (the busy-wait's CPU cost)
+
+    def answered(self, time_stamp_s: float, seen_wall_s: float) -> None:
+        """Notes a sample (its time stamp, the wall time the loop saw it) once it is answered."""
+        if self._spin_s > 0.0:
+            self._delays.append(seen_wall_s - time_stamp_s)
+            self._due = time_stamp_s + self._period_s + min(self._delays)
+
+    def wait(self) -> None:
+        """Takes in what has arrived on the link, waiting for it at most 10 ms."""
+        if self._due == math.inf:  # not spinning, or no sample yet
+            self._lcm.HandleSubscriptions(10)
+            return
+        now = time.time()
+        spin_from = self._due - self._spin_s
+        if now < spin_from:  # asleep until the busy-wait starts (woken by any message)
+            ms = int(1000.0 * (spin_from - now))
+            if ms >= 1:
+                self._lcm.HandleSubscriptions(min(ms, 10))
+                return
+            time.sleep(spin_from - now)
+            now = time.time()
+        if now < self._due + self._spin_s:
+            # the clock (a vDSO call, no system call) for LINK_POLL_S, then the link once:
+            # not a system call per turn while it waits
+            until = now + LINK_POLL_S
+            while time.time() < until:
+                pass
+            self._lcm.HandleSubscriptions(0)
+            self.spun_s += time.time() - now
+        else:  # the sample is late beyond the busy-wait: asleep on the link
+            self._lcm.HandleSubscriptions(10)
+
+
 def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_state_wait_s, wall_start,
-                    after_answer: Optional[Callable[[], None]] = None, idle_lead_s: float = 0.0):
-    """`run_sample_clocked`'s loop: wait on the link, advance at each new sample of `trigger`;
-    `after_answer` (reading the trigger channel's arrival tap, so its buffer never fills) is
-    called after each answer; then the clock goes on to idle_lead_s past the sample (short of
-    the next sample: `idle_lead_s`), so that only the sample's own events lie between its
-    arrival and its answer.
+                    after_answer: Optional[Callable[[], None]] = None, idle_lead_s: float = 0.0,
+                    link_wait: Optional[LinkWait] = None):
+    """`run_sample_clocked`'s loop: wait on the link (`link_wait`; None: asleep on it), advance
+    at each new sample of `trigger`; `after_answer` (reading the trigger channel's arrival
+    tap, so its buffer never fills) is called after each answer; then the clock goes on to
+    idle_lead_s past the sample (short of the next sample: `idle_lead_s`), so that only the
+    sample's own events lie between its arrival and its answer.
 
     Returns:
         per answered sample [time stamp, nan, seen, base state in, answered] (wall times:
@@ -502,8 +624,9 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
     context = simulator.get_context()
     done = -math.inf
     rows = []
+    wait = LinkWait(lcm, 0.0, 0.0) if link_wait is None else link_wait
     while context.get_time() < duration_s:
-        lcm.HandleSubscriptions(10)
+        wait.wait()
         t = newest[trigger]
         if t > done:
             seen = time.time()
@@ -514,6 +637,7 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
             done = t
             simulator.AdvanceTo(min(t + lead_s, duration_s))
             rows.append((t, math.nan, seen, ready, time.time()))
+            wait.answered(t, seen)
             if after_answer is not None:
                 after_answer()
             # the period's remaining events (the logger's at the period's start among them)
