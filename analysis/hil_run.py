@@ -28,7 +28,7 @@ import numpy as np
 from analysis.metrics import compute_metrics
 from analysis.run_folder import RunFolderError, provenance, write_json
 from diagrams.hil import (FOLLOWER_TIMING_COLUMNS, build_world, command_arrivals, lcm_interface, lcm_threads,
-                          run_realtime, sensor_link, world_spin)
+                          pinned_to, run_realtime, sensor_link, world_spin)
 from diagrams.lcm_tap import ArrivalTap
 from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
@@ -225,10 +225,11 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         return child.poll() is not None and child.returncode != 0 and not killed[0]
 
     try:
-        log = run_realtime(world, duration, start_at=start_at, seed=scenario.sim.seed, monitor=monitor,
-                           should_stop=follower_failed, integrator=simulator_config(scenario),
-                           priority=scenario.hil.realtime_priority, helper_threads=lcm_threads(lcm),
-                           spin=world_spin(scenario))
+        with pinned_to(scenario.hil.world_cpus):
+            log = run_realtime(world, duration, start_at=start_at, seed=scenario.sim.seed, monitor=monitor,
+                               should_stop=follower_failed, integrator=simulator_config(scenario),
+                               priority=scenario.hil.realtime_priority, helper_threads=lcm_threads(lcm),
+                               spin=world_spin(scenario))
     finally:
         if child.poll() is None and killed[0]:
             child.kill()
@@ -296,7 +297,8 @@ def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start
 
     lcm = lcm_interface(url)
     side = build_follower_side(scenario, lcm)
-    log = run_sample_clocked(side, lcm, scenario, duration_s, start_at=start_at, seed=scenario.sim.seed)
+    with pinned_to(scenario.hil.follower_cpus):
+        log = run_sample_clocked(side, lcm, scenario, duration_s, start_at=start_at, seed=scenario.sim.seed)
     if log_file is not None:
         tmp = Path(str(log_file) + ".part.npz")
         np.savez_compressed(tmp, **log)

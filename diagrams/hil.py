@@ -164,6 +164,42 @@ def lcm_threads(lcm: DrakeLcm) -> tuple:
     return _LCM_THREADS.get(id(lcm), ())
 
 
+def usable_cpus(cpus) -> set:
+    """The CPUs of `cpus` (hil.world_cpus, hil.follower_cpus) that this process may run on
+    (empty where the OS has no affinity)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return set()
+    return set(int(c) for c in cpus) & os.sched_getaffinity(0)
+
+
+@contextlib.contextmanager
+def pinned_to(cpus):
+    """Runs the block with every thread of this process (`_thread_ids`; threads started
+    inside inherit their starter's) pinned to `usable_cpus(cpus)`, then restores each
+    thread's affinity. Nothing usable (none asked, or none this machine has): not pinned.
+
+    Yields:
+        the set of CPUs pinned to (empty: not pinned).
+    """
+    target = usable_cpus(cpus)
+    saved = []
+    if target:
+        for tid in sorted(_thread_ids()):
+            try:
+                saved.append((tid, os.sched_getaffinity(tid)))
+                os.sched_setaffinity(tid, target)
+            except OSError:  # a thread that has ended
+                pass
+    try:
+        yield target
+    finally:
+        for tid, before in saved:
+            try:
+                os.sched_setaffinity(tid, before)
+            except OSError:
+                pass
+
+
 @contextlib.contextmanager
 def realtime_scheduling(priority: int, helper_threads=()):
     """Runs the block under SCHED_FIFO at `priority` (1-99; 0 = leave the scheduling alone),

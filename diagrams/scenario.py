@@ -219,6 +219,12 @@ class HilConfig:
     # command latency was lower in 6 at p50 and p99 and higher in 2 (results-hil.md): not
     # clearly better than the runs' noise there; for an A/B on a quiet machine.
     world_spin_before_sample_s: float = 0.0
+    # The CPUs each process (all its threads, LCM's receive thread among them) is pinned to
+    # while it runs (sched_setaffinity; empty = wherever the OS puts them; CPUs this machine
+    # does not offer are left out, none left = not pinned): a control process on a core of its
+    # own keeps its caches between periods instead of sharing them with the world.
+    world_cpus: List[int] = dataclasses.field(default_factory=list)
+    follower_cpus: List[int] = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -448,6 +454,11 @@ def _validate_hil(hil: HilConfig) -> None:
         raise ScenarioError(f"hil.poll_period_s must be positive, got {hil.poll_period_s!r}")
     if hil.controller_offset_s < hil.estimator_offset_s:
         raise ScenarioError("hil.controller_offset_s must not be before hil.estimator_offset_s")
+    for key in ("world_cpus", "follower_cpus"):
+        cpus = getattr(hil, key)
+        if not (isinstance(cpus, list) and all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
+                                               for c in cpus)):
+            raise ScenarioError(f"hil.{key} must be a list of CPU numbers (non-negative integers), got {cpus!r}")
     p = hil.realtime_priority
     if not (isinstance(p, int) and not isinstance(p, bool) and 0 <= p <= 99):
         raise ScenarioError(f"hil.realtime_priority must be an integer from 0 to 99, got {p!r}")

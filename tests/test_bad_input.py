@@ -121,6 +121,7 @@ CASES = [
     ("set-hil-priority", "hil --scenario sim-velocity --set hil.realtime_priority=120", ["hil.realtime_priority"]),
     ("set-hil-url", "hil --scenario sim-velocity --set hil.lcm_url=nowhere", ["hil.lcm_url"]),
     ("set-hil-wait", "follower --scenario sim-velocity --set hil.base_state_wait_s=-1", ["hil.base_state_wait_s"]),
+    ("set-hil-cpus", "hil --scenario sim-velocity --set hil.follower_cpus=[-1]", ["hil.follower_cpus", "CPU numbers"]),
     # command line values
     ("duration-negative", "simulate --scenario sim-velocity --duration -1", ["sim.duration_s must be positive"]),
     ("duration-nan", "simulate --scenario sim-velocity --duration nan", ["sim.duration_s"]),

@@ -238,6 +238,33 @@ def test_realtime_scheduling_is_in_force_inside_and_restored_after():
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
 
 
+def test_pinning_holds_every_thread_on_the_cpus_inside_and_restores_them_after():
+    import os
+    import threading
+
+    from diagrams.hil import pinned_to
+
+    before = os.sched_getaffinity(0)
+    cpu = min(before)
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait)  # a thread that exists before the block
+    worker.start()
+    try:
+        tid = worker.native_id
+        with pinned_to([cpu, 10**6]) as cpus:  # a CPU the machine lacks is left out
+            assert cpus == {cpu}
+            assert os.sched_getaffinity(0) == {cpu}
+            assert os.sched_getaffinity(tid) == {cpu}
+        assert os.sched_getaffinity(0) == before
+        assert os.sched_getaffinity(tid) == before
+        with pinned_to([10**6]) as cpus:  # nothing usable: not pinned
+            assert cpus == set()
+            assert os.sched_getaffinity(0) == before
+    finally:
+        stop.set()
+        worker.join()
+
+
 def test_the_coordinate_summary_folds_numbered_runs():
     from systems.lcm_signal import coordinate_summary
 
