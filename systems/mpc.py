@@ -342,20 +342,29 @@ class FollowerMpc(FollowerBase):
             return self._brake(velocity, u1, u2, plan)
         # Interval of u_k: the rows of A that involve u_k alone (one per type and axis); the
         # three axes on Python floats (numpy calls cost more than the arithmetic here).
-        # (Written out per axis: comprehensions cost a frame each.)
+        # (Written out per axis: comprehensions cost a frame each; and conditional
+        # expressions where builtin max/min would go, each builtin call costing ~1k
+        # instructions in Python 3.11. They pick as max(a, b) and min(a, b) do: a unless b
+        # is greater, resp. smaller.)
         (l0, l1, l2), (p0, p1, p2) = lo0, up0 = self._first_interval()
         g0, g1, g2 = gap = (l0 - p0, l1 - p1, l2 - p2)
-        widest = max(g0, g1, g2)
+        widest = g0 if not g1 > g0 else g1
+        widest = widest if not g2 > widest else g2
         if widest > BOUND_TOLERANCE:
             # A solver reporting success on an empty set of u_k: not to be trusted.
             return self._brake(velocity, u1, u2, plan)
-        # Onto the interval, axis by axis; an interval empty by rounding (0 < gap <= the
-        # tolerance): its midpoint, which misses each end by half the rounding.
+        # Onto the interval, axis by axis (min(max(f, l), p)); an interval empty by rounding
+        # (0 < gap <= the tolerance): its midpoint, which misses each end by half the rounding.
         f0, f1, f2 = ubar[:3].tolist()
-        u0 = [min(max(f0, l0), p0), min(max(f1, l1), p1), min(max(f2, l2), p2)]
+        c0 = f0 if not l0 > f0 else l0
+        c1 = f1 if not l1 > f1 else l1
+        c2 = f2 if not l2 > f2 else l2
+        u0 = [c0 if not p0 < c0 else p0, c1 if not p1 < c1 else p1, c2 if not p2 < c2 else p2]
         if widest > 0.0:
             u0 = [0.5 * (a + b) if g > 0.0 else u for u, a, b, g in zip(u0, lo0, up0, gap)]
-        outside = max(abs(u0[0] - f0), abs(u0[1] - f1), abs(u0[2] - f2))
+        d0, d1, d2 = abs(u0[0] - f0), abs(u0[1] - f1), abs(u0[2] - f2)
+        outside = d0 if not d1 > d0 else d1
+        outside = outside if not d2 > outside else d2
         self._active_set = self.count_active(ubar, result.slack)
         if plan is not None:
             plan[:-1] = ubar
@@ -385,8 +394,26 @@ class FollowerMpc(FollowerBase):
         buf += self._first_c2
         e = buf.tolist()
         h = self._first_half
-        return ([max(e[0:h:3]), max(e[1:h:3]), max(e[2:h:3])],
-                [min(e[h::3]), min(e[h + 1::3]), min(e[h + 2::3])])
+        # the largest lower end and the smallest upper end over the types, per axis (as
+        # builtin max/min over each axis' entries pick them, without their calls: `step`)
+        l0, l1, l2 = e[0:3]
+        p0, p1, p2 = e[h:h + 3]
+        for i in range(3, h, 3):
+            a, b, c = e[i:i + 3]
+            if a > l0:
+                l0 = a
+            if b > l1:
+                l1 = b
+            if c > l2:
+                l2 = c
+            a, b, c = e[h + i:h + i + 3]
+            if a < p0:
+                p0 = a
+            if b < p1:
+                p1 = b
+            if c < p2:
+                p2 = c
+        return [l0, l1, l2], [p0, p1, p2]
 
     def _brake(self, velocity, u1, u2, plan=None):
         qp = self._qp
