@@ -99,6 +99,7 @@ def test_daqp_is_the_exact_optimum_on_every_step_of_a_60_s_closed_loop(kind):
     daqp = DaqpBackend.from_program(FollowerMpc(p).program)
     worst_violation = worst_residual = 0.0
     apart = []
+    widest = 0.0
     for step in inputs:
         h, lo, up = (np.array(v) for v in loader.qp_vectors(*step))
         got = daqp.solve(h, lo, up)
@@ -108,8 +109,12 @@ def test_daqp_is_the_exact_optimum_on_every_step_of_a_60_s_closed_loop(kind):
         status, x = _clarabel(H, h, A, lo, up)
         assert status in ("Solved", "AlmostSolved"), status  # 1e-14, or at least 1e-12
         gap = float(np.max(np.abs(x[:3] - got.x[:3])))
+        widest = max(widest, gap)
         if gap > 1e-8:
             apart.append(gap)
+    # the figures the README quotes (`pytest -m slow -s tests/test_daqp_exactness.py`)
+    print(f"\n{kind}: {len(inputs)} steps, DAQP feasible to {worst_violation:.1e}, KKT residual "
+          f"{worst_residual:.1e}, Clarabel's first command at most {widest:.1e} apart")
     assert worst_violation <= 1e-9 and worst_residual <= 1e-9, (worst_violation, worst_residual)
     # Clarabel: the first command equal to DAQP's to 1e-8 on every step
     assert not apart, (len(apart), max(apart))
