@@ -246,16 +246,23 @@ def test_update_vectors_and_first_command_interval_match_mpc_qp(kind):
         np.testing.assert_allclose(mpc.loaded_first_interval(), (lo0, up0), atol=1e-12)
 
 
-@pytest.mark.parametrize("solver", ["osqp", "osqp_persistent"])
-def test_unconstrained_steps_are_exact_and_print_nothing(solver, capfd):
-    """A step whose unconstrained optimum is feasible needs no solver; nothing reaches stdout
-    (OSQP's polish prints "Polishing not needed ..." unconditionally when no row is active)."""
+def _unconstrained_step(solver):
+    """(mpc, target, pose, u1, u2): the MPC with `solver` and a step whose unconstrained
+    optimum breaks no row (the robot on a target drifting at 2 cm/s, its commands that drift)."""
     config = ScenarioConfig()
     config.controller.solver = solver
     mpc = FollowerMpc(params.controller_params(config))
     pose = np.array([0.2, -0.1, 0.3])
-    target = np.tile(pose, 10) + np.kron(np.arange(1, 11), [2e-4, -1e-4, 1e-4])  # 2 cm/s drift
+    target = np.tile(pose, 10) + np.kron(np.arange(1, 11), [2e-4, -1e-4, 1e-4])
     u1 = u2 = np.array([0.02, -0.01, 0.01])
+    return mpc, target, pose, u1, u2
+
+
+@pytest.mark.parametrize("solver", ["osqp", "osqp_persistent"])
+def test_unconstrained_steps_are_exact_and_print_nothing(solver, capfd):
+    """A step whose unconstrained optimum is feasible needs no solver; nothing reaches stdout
+    (OSQP's polish prints "Polishing not needed ..." unconditionally when no row is active)."""
+    mpc, target, pose, u1, u2 = _unconstrained_step(solver)
     ubar, ok, iterations = mpc.solve_qp(target, pose, u1, u1, u2)
     assert ok and iterations == 0
     H, h, _ = mpc.qp.cost(target, pose, u1, u1)
@@ -270,13 +277,8 @@ def test_daqp_answers_an_unconstrained_step_exactly_without_the_screen():
     """DAQP's chain has no `UnconstrainedCheck` (`backend_for`): on a step whose unconstrained
     optimum breaks no row, DAQP itself returns -H^-1 h (to rounding) after one scan."""
     pytest.importorskip("daqp")
-    config = ScenarioConfig()
-    config.controller.solver = "daqp"
-    mpc = FollowerMpc(params.controller_params(config))
+    mpc, target, pose, u1, u2 = _unconstrained_step("daqp")
     assert not isinstance(mpc.backend, UnconstrainedCheck)
-    pose = np.array([0.2, -0.1, 0.3])
-    target = np.tile(pose, 10) + np.kron(np.arange(1, 11), [2e-4, -1e-4, 1e-4])  # 2 cm/s drift
-    u1 = u2 = np.array([0.02, -0.01, 0.01])
     ubar, ok, iterations = mpc.solve_qp(target, pose, u1, u1, u2)
     assert ok and iterations == 1
     H, h, _ = mpc.qp.cost(target, pose, u1, u1)
