@@ -33,7 +33,7 @@ from systems.lrf_scan_sensor import LrfSensorConfig
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 # controller.force (ControllerConfig.force; docs/HOLD.md): every follower and what it does
-# with the hold. cost is the force-aware follower of issue 16.
+# with the hold. cost is the force-aware follower (its force cost on the observed targets).
 FORCE_MODES = ("none", "cost", "cost_predicted", "admittance", "cost_admittance", "estimator", "observer")
 # the hold's wrench in the MPC cost (systems/hold_cost.py)
 FORCE_IN_COST = ("cost", "cost_predicted", "cost_admittance")
