@@ -433,7 +433,7 @@ class SpinPacing:
     halts). Steps at other times are paced by the simulator as before. Measured at 1 ms
     (hil.world_spin_before_sample_s, off by default): command latency lower at p50 and p99 in
     6 of 8 interleaved pairs of `pbdr hil` runs, higher in 2, for 5-7% of a core
-    (results-hil.md).
+    (BENCHMARKS.md, "Third pass").
 
     Args:
         period_s, offset_s: the moments (sensor.period_s, the sample's offset over LCM).
@@ -592,7 +592,7 @@ class LinkWait:
     arrival is the sample's time stamp a period after the last one's, plus the smallest
     delay (wall time seen less time stamp) of the last `window` samples: the link's own
     clock offset and transit, learnt as it runs, with no assumption about either.
-    Measured (`pbdr hil` runs on the 2-core VM beside other load, results-hil.md): the loop
+    Measured (`pbdr hil` runs on the 2-core VM beside other load; BENCHMARKS.md, "Third pass"): the loop
     sees the sample 0.02-0.05 ms sooner, but the answer took 0.03-0.19 ms longer in 6 of 8
     interleaved pairs, for 10% of a core; hence off by default (hil.spin_before_sample_s 0).
 

@@ -216,7 +216,7 @@ class HilConfig:
     # simulator's sleep throughout. Its cost: up to this much of one core per sensor period
     # (measured 5-7% of a core at 0.001). Off by default: at 0.001 against 0, in 8
     # interleaved pairs of 20 s sim-velocity runs on the shared 2-core VM (load 0.4-4.6), the
-    # command latency was lower in 6 at p50 and p99 and higher in 2 (results-hil.md): not
+    # command latency was lower in 6 at p50 and p99 and higher in 2 (BENCHMARKS.md, "Third pass"): not
     # clearly better than the runs' noise there; for an A/B on a quiet machine.
     world_spin_before_sample_s: float = 0.0
     # The CPUs each process (all its threads, LCM's receive thread among them) is pinned to
