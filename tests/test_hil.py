@@ -366,7 +366,7 @@ class _CountingLink:
 def test_the_follower_busy_waits_only_around_its_next_samples_earliest_arrival():
     import time
 
-    from diagrams.hil import LinkWait
+    from diagrams.hil import LINK_POLL_S, LinkWait
 
     period, spin = 0.05, 0.01
     # spinning off: always asleep on the link (10 ms), whatever it has seen
@@ -391,7 +391,7 @@ def test_the_follower_busy_waits_only_around_its_next_samples_earliest_arrival()
     wait = LinkWait(link, period, spin)
     wait.answered(0.0, time.time() - period)
     wait.wait()
-    assert link.timeouts == [0] and wait.spun_s >= 0.0
+    assert link.timeouts == [0] and wait.spun_s >= LINK_POLL_S  # it polled the clock for a turn
     # due 30 ms ago (beyond the busy-wait's spin_s after): asleep on the link again
     link = _CountingLink()
     wait = LinkWait(link, period, spin)
@@ -423,9 +423,9 @@ def test_the_worlds_busy_wait_paces_only_the_steps_just_before_its_samples():
     wall_start = time.time()
     pacing.pace(0.0048, wall_start - 0.0048 + 0.02)  # due 20 ms from now
     assert time.time() - wall_start >= 0.02 and pacing.spun_s > 0.015
-    started = time.time()
-    pacing.pace(0.003, started)  # not before a sample (due 3 ms on): no wait
-    assert time.time() - started < 0.002
+    spun = pacing.spun_s
+    pacing.pace(0.003, time.time())  # not before a sample (due 3 ms on): no busy-wait
+    assert pacing.spun_s == spun
     config = load_scenario("sim-velocity")
     assert world_spin(config) is None  # off by default
     spin = world_spin(load_scenario("sim-velocity", ["hil.world_spin_before_sample_s=0.001"]))
