@@ -21,13 +21,16 @@ commands), replayed open loop to each method:
   - (c) raw osqp: the `osqp` package on a persistent workspace, q, l, u updated through its
     public API, OSQP's own warm start (previous solution); h and bounds by three matrix
     products (`mpc_qp.AffineUpdate`), command = x[:3]: the floor for this solver;
+  - `FollowerMpc` (DAQP): the same, solver `daqp` (a persistent `daqp.Model`, exact dual
+    active set);
   - Clarabel: `FollowerMpc` with solver `clarabel` (interior point, the paper's kind of
-    solver), for reference.
+    solver, at the controller's tolerance 1e-9).
 
 All OSQP rows use the same settings (`systems.qp_backends.OSQP_SETTINGS`) on the same scaled
-program (`systems.mpc.hessian_scale`). Each row's "max |du0|" is its largest first-command difference from a tight
-Clarabel solution of the same step (per axis, in command units), "viol" its largest bound
-violation of the full solution.
+program (`systems.mpc.hessian_scale`). Each row's "max |du0|" is its largest first-command
+difference from the reference solution of the same step (`analysis.qp_reference`: Clarabel
+set for accuracy; per axis, in command units), "viol" its largest bound violation of the
+full solution.
 
 Then the closed loop (`analysis.runs.simulate`, sim-velocity): simulated seconds per
 wall second, and wall time against duration and N. With `--settings`, the OSQP settings
@@ -135,16 +138,17 @@ def record_inputs(config):
 # returns (u0 (3,), ubar or None, iterations or None).
 
 def _reference_clarabel(config):
-    """A tight Clarabel solution of each step (for the accuracy columns)."""
+    """The reference solution of each step (`analysis.qp_reference`: Clarabel set for
+    accuracy), for the accuracy columns."""
+    from analysis.qp_reference import ReferenceQp
     from systems.mpc import FollowerMpc
-    from systems.qp_backends import DrakeBackend
 
     mpc = FollowerMpc(mpc_params(config, solver="clarabel"))
-    clarabel = DrakeBackend.clarabel(mpc.program, tolerance=1e-10)
+    clarabel = ReferenceQp.from_program(mpc.program)
 
     def ref(inputs):
-        """The solution, or None where Clarabel fails: in these closed loops, a few steps'
-        feasible sets are empty up to rounding (Clarabel: AlmostPrimalInfeasible)."""
+        """The solution, or None where Clarabel does not reach the reference tolerances (a
+        step whose feasible set is empty up to rounding: AlmostPrimalInfeasible)."""
         result = clarabel.solve(*mpc.qp_vectors(*inputs))
         return result.x if result.solved else None
 

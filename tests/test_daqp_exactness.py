@@ -7,22 +7,18 @@ minimiser. The certificate is computed here without DAQP: the rows active at DAQ
 then the multipliers fitted by bounded least squares (scipy's BVLS; lower-bound rows <= 0,
 upper-bound rows >= 0), and the stationarity residual that remains.
 
-Clarabel (interior point) is the second solver, set for accuracy: its tolerances (gap,
-feasibility) at 1e-14, with the reduced tolerances at 1e-12 (it may stop there "AlmostSolved"
-when rounding keeps it from 1e-14: the 1e-12 standard is still met), interior-point steps at
-0.8 of the way to the boundary (max_step_fraction; its default 0.99 stalls short of 1e-14 and
-left up to 8.7e-7 between the two on acceleration steps), equilibration off (with it on,
-Clarabel stops 3e-4 m/s^2 off on ill-conditioned acceleration steps). Measured: the two agree
-to 1.8e-10 (velocity) and 1.5e-9 (acceleration) on every step; the test asks 1e-8 on every
-step.
+Clarabel (interior point) is the second solver, set for accuracy (`analysis.qp_reference`:
+tolerances 1e-14, reduced tolerances 1e-12, steps at 0.8 of the way to the boundary,
+equilibration off). Measured: the two agree to 1.8e-10 (velocity) and 1.5e-9 (acceleration)
+on every step; the test asks 1e-8 on every step.
 """
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 
 from analysis.bench import record_inputs, scenario_for
+from analysis.qp_reference import REFERENCE_SOLVED, solve_reference
 from diagrams import params
 from systems.mpc import FollowerMpc
 from systems.qp_backends import DaqpBackend, ProgramVectors
@@ -64,27 +60,6 @@ def test_the_certificate_rejects_a_point_off_the_optimum():
     assert kkt_certificate(H, h, A, np.array([0.5]), np.array([np.inf]), np.array([0.5, 0.0]))[1] > 0.4
 
 
-def _clarabel(H, h, A, lo, up):
-    import clarabel
-
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-14
-    settings.tol_ktratio = 1e-12
-    settings.reduced_tol_gap_abs = settings.reduced_tol_gap_rel = settings.reduced_tol_feas = 1e-12
-    settings.reduced_tol_ktratio = 1e-10
-    settings.max_step_fraction = 0.8
-    settings.max_iter = 2000
-    settings.equilibrate_enable = False
-    settings.presolve_enable = False
-    upper, lower = np.isfinite(up), np.isfinite(lo)
-    rows = sp.csc_matrix(np.vstack([A[upper], -A[lower]]))
-    b = np.concatenate([up[upper], -lo[lower]])
-    out = clarabel.DefaultSolver(sp.csc_matrix(np.triu(H)), np.array(h), rows, b,
-                                 [clarabel.NonnegativeConeT(len(b))], settings).solve()
-    return str(out.status), np.array(out.x)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["velocity", "acceleration"])
 def test_daqp_is_the_exact_optimum_on_every_step_of_a_60_s_closed_loop(kind):
@@ -106,8 +81,8 @@ def test_daqp_is_the_exact_optimum_on_every_step_of_a_60_s_closed_loop(kind):
         assert got.solved
         violation, residual = kkt_certificate(H, h, A, lo, up, got.x)
         worst_violation, worst_residual = max(worst_violation, violation), max(worst_residual, residual)
-        status, x = _clarabel(H, h, A, lo, up)
-        assert status in ("Solved", "AlmostSolved"), status  # 1e-14, or at least 1e-12
+        status, x = solve_reference(H, h, A, lo, up)
+        assert status in REFERENCE_SOLVED, status  # 1e-14, or at least 1e-12
         gap = float(np.max(np.abs(x[:3] - got.x[:3])))
         widest = max(widest, gap)
         if gap > 1e-8:

@@ -86,9 +86,12 @@ def test_persistent_commands_satisfy_every_bound(recorded):
         assert qp.violation(ubar, velocity, u1, u2) <= SOLUTION_TOL
 
 
-# Each backend's first command against a tight Clarabel solution, per axis relative to the
-# level's own bound: (every step, 99% of steps). Measured on these runs (seed 0): velocity
-# <= 2.2e-6 for all; acceleration OSQP max 1.7e-3 / p99 5.6e-4, Clarabel max 3.4e-5.
+# Each backend's first command against the reference solution (`analysis.qp_reference`:
+# Clarabel set for accuracy), per axis relative to the level's own bound: (every step, 99% of
+# steps). Measured on these runs (seed 0), max / p99: velocity persistent OSQP 1.1e-9 /
+# 6.4e-12, Drake's OSQP 8.5e-7 / 2.1e-7, the controller's Clarabel (1e-9) 2.5e-6 / 4.0e-7;
+# acceleration persistent OSQP 1.0e-3 / 2.0e-5, Drake's OSQP 1.7e-3 / 7.7e-4, Clarabel
+# 4.6e-6 / 1.3e-6.
 AGAINST_CLARABEL = {("velocity", "osqp"): (1e-5, 1e-5), ("acceleration", "osqp"): (5e-3, 1e-3),
                     ("velocity", "clarabel"): (1e-5, 1e-5), ("acceleration", "clarabel"): (1e-4, 1e-5)}
 
@@ -96,12 +99,13 @@ AGAINST_CLARABEL = {("velocity", "osqp"): (1e-5, 1e-5), ("acceleration", "osqp")
 def test_every_backend_agrees_with_clarabel_on_recorded_steps(recorded):
     """Through the backend interface (`solve(h, lo, up)` on one FollowerMpc's program): each
     named chain, and the persistent workspace alone (no unconstrained check, no retry)."""
-    from systems.qp_backends import DrakeBackend, PersistentOsqpBackend, backend_for
+    from analysis.qp_reference import ReferenceQp
+    from systems.qp_backends import PersistentOsqpBackend, backend_for
 
     kind, config, inputs = recorded
     p = params.controller_params(config)
     loader = FollowerMpc(p)
-    reference = DrakeBackend.clarabel(loader.program, tolerance=1e-10)
+    reference = ReferenceQp.from_program(loader.program)
     backends = {name: backend_for(name, FollowerMpc(p).program, p.N)
                 for name in ("osqp_persistent", "osqp", "clarabel")}
     backends["persistent workspace alone"] = PersistentOsqpBackend.from_program(FollowerMpc(p).program, p.N)
@@ -285,25 +289,26 @@ def test_daqp_answers_an_unconstrained_step_exactly_without_the_screen():
     np.testing.assert_allclose(ubar, np.linalg.solve(H, -h), rtol=1e-10, atol=1e-13)
 
 
-def test_daqp_equals_a_tight_clarabel_on_every_recorded_step(recorded):
-    """DAQP (active set: exact on its active set) against Clarabel at 1e-12: the first command
-    per axis within 1e-7 of the level's bound on every step (measured <= 1e-8 on seed 0),
-    and the whole horizon on every row to 1e-8."""
-    from systems.qp_backends import DaqpBackend, DrakeBackend, ProgramVectors
+def test_daqp_equals_the_reference_on_every_recorded_step(recorded):
+    """DAQP (active set: exact on its active set) against the reference solution
+    (`analysis.qp_reference`): the first command equal to 1e-8 in command units on every step
+    (measured on seed 0: 6.8e-12 velocity, 2.5e-10 acceleration), and the whole horizon on
+    every row to 1e-8."""
+    from analysis.qp_reference import ReferenceQp
+    from systems.qp_backends import DaqpBackend, ProgramVectors
 
     kind, config, inputs = recorded
     p = params.controller_params(config)
     loader = FollowerMpc(p)
-    reference = DrakeBackend.clarabel(loader.program, tolerance=1e-12)
+    reference = ReferenceQp.from_program(loader.program)
     daqp = DaqpBackend.from_program(FollowerMpc(p).program)
     A = ProgramVectors(loader.program).A
-    bound = p.bounds.v_max if kind == "velocity" else p.bounds.a_max
     iterations = []
     for step in inputs:
         h, lo, up = loader.qp_vectors(*step)
         ref, got = reference.solve(h, lo, up), daqp.solve(h, lo, up)
         assert ref.solved and got.solved
-        assert np.max(np.abs(got.x[:3] - ref.x[:3]) / bound) <= 1e-7
+        assert np.max(np.abs(got.x[:3] - ref.x[:3])) <= 1e-8
         iterations.append(got.iterations)
         rows = A @ got.x
         assert np.all(rows >= lo - 1e-8) and np.all(rows <= up + 1e-8)

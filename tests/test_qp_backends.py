@@ -6,7 +6,7 @@ import pytest
 from pydrake.solvers import MathematicalProgram
 
 from systems.follower_base import FaultWindow
-from systems.qp_backends import (FAILED, SOLVED, DrakeBackend, FailingBackend, PersistentOsqpBackend,
+from systems.qp_backends import (FAILED, SOLVED, FailingBackend, PersistentOsqpBackend,
                                  QpBackend, QpResult, RetryBackend, RowSlack, UnconstrainedCheck,
                                  backend_for, program_parts)
 
@@ -117,8 +117,11 @@ def test_daqp_answer_carries_its_row_slack():
 
 @pytest.mark.parametrize("name", ["osqp_persistent", "osqp", "clarabel"])
 def test_each_named_chain_solves_a_constrained_program_like_clarabel(name):
+    pytest.importorskip("clarabel")
+    from analysis.qp_reference import ReferenceQp
+
     prog, P, A = box_program()
-    reference = DrakeBackend.clarabel(prog, tolerance=1e-10)
+    reference = ReferenceQp.from_program(prog)
     backend = backend_for(name, prog, N)
     assert backend.name == {"osqp_persistent": "osqp_persistent", "osqp": "OSQP", "clarabel": "Clarabel"}[name]
     rng = np.random.default_rng(1)
