@@ -144,10 +144,64 @@ def _join(world: dict, follower: dict, period_s: float) -> dict:
     return log
 
 
-def follower_command_line(scenario_file, url: str, start_at: float, duration_s: float, log_file) -> list:
-    """The child process of `run_hil`: `pbdr follower` with a common start time."""
+def follower_command_line(scenario_file, url: str, duration_s: float, log_file) -> list:
+    """The child process of `run_hil`: `pbdr follower` that takes its start time from the
+    handshake (`--start-on-stdin`)."""
     return [sys.executable, "-m", "pbdr", "follower", "--scenario", str(scenario_file), "--lcm", url,
-            "--start-at", repr(start_at), "--duration", repr(duration_s), "--log", str(log_file)]
+            "--start-on-stdin", "--duration", repr(duration_s), "--log", str(log_file)]
+
+
+class FollowerProcessError(RuntimeError):
+    """The follower process of `run_hil` failed: not ready in time, ended early or crashed
+    (one line: what happened and its last line of stderr)."""
+
+
+# The handshake between `run_hil` and its follower process: once its diagram is built and
+# its simulator initialised, the follower writes READY_LINE on its stdout and reads the
+# wall time of the clocks' 0 (seconds since the epoch, `repr` of a float) from its stdin.
+READY_LINE = "pbdr follower ready"
+
+
+def await_ready(child: subprocess.Popen, timeout_s: float) -> None:
+    """Waits until the follower process has written READY_LINE on its stdout (a text pipe).
+
+    Raises:
+        FollowerProcessError: it ended first (its exit code and last line of stderr), wrote
+            something else, or said nothing for timeout_s (it is killed then).
+    """
+    import selectors
+
+    deadline = time.monotonic() + timeout_s
+    with selectors.DefaultSelector() as selector:
+        selector.register(child.stdout, selectors.EVENT_READ)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                child.kill()
+                child.wait()
+                raise FollowerProcessError(f"the follower process did not get ready within {timeout_s:g} s "
+                                   f"(hil.ready_timeout_s)")
+            if selector.select(timeout=min(left, 0.5)):
+                line = child.stdout.readline()
+                if line.strip() == READY_LINE:
+                    return
+                if not line:  # end of its stdout: it has ended
+                    err = child.stderr.read() if child.stderr is not None else ""
+                    code = child.wait()
+                    raise FollowerProcessError(f"the follower process ended before it was ready (exit {code}): "
+                                       f"{err.strip().splitlines()[-1:]}")
+                raise FollowerProcessError(f"the follower process wrote {line.strip()!r} instead of {READY_LINE!r}")
+
+
+def start_time_from_stdin() -> float:
+    """The follower's side of the handshake: says READY_LINE on stdout, then reads the start
+    time from stdin (`run_hil`). A closed stdin (the world gone) ends the process (exit 1)."""
+    print(READY_LINE, flush=True)
+    line = sys.stdin.readline()
+    try:
+        return float(line)
+    except ValueError:
+        raise SystemExit(f"pbdr follower: no start time on stdin (got {line.strip()!r})") from None
 
 
 # How long `pbdr hil` listens for another run's traffic before it starts.
@@ -197,14 +251,26 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     scenario_file = out_dir / "scenario.yaml"
     scenario_file.write_text(dump_scenario(scenario))
     duration = float(scenario.sim.duration_s)
-    start_at = time.time() + scenario.hil.start_delay_s
     follower_log = out_dir / "follower_log.npz"
-    child = subprocess.Popen(follower_command_line(scenario_file, scenario.hil.lcm_url, start_at, duration,
-                                                   follower_log),
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    child = subprocess.Popen(follower_command_line(scenario_file, scenario.hil.lcm_url, duration, follower_log),
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the world is built while the follower starts; the clocks' 0 is set once it is ready
     lcm = lcm_interface(scenario.hil.lcm_url)
     world = build_world(scenario, lcm)
     record, pickups = command_arrivals(world)
+    try:
+        await_ready(child, scenario.hil.ready_timeout_s)
+    except FollowerProcessError:
+        child.kill()
+        child.wait()
+        raise
+    start_at = time.time() + scenario.hil.start_delay_s
+    try:  # (stdin stays open: `communicate` closes it at the end)
+        child.stdin.write(f"{start_at!r}\n")
+        child.stdin.flush()
+    except BrokenPipeError:
+        child.wait()
+        raise FollowerProcessError(f"the follower process ended once ready (exit {child.returncode})") from None
     tap = ArrivalTap(scenario.hil.lcm_url, "PBDR_COMMAND")
     # the world's own messages loop back to it: their kernel stamps are when they went out
     sent = ArrivalTap(scenario.hil.lcm_url, sensor_link(scenario).channel)
@@ -239,7 +305,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         child.kill()
         _, err = child.communicate()
     if child.returncode != 0 and not killed[0]:
-        raise RuntimeError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
+        raise FollowerProcessError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
     tap.drain()
     sent.drain()
     tapped = tap.available
@@ -289,10 +355,15 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     return metrics
 
 
-def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start_at: float = None,
+def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start_at=None,
                  log_file=None) -> None:
     """`pbdr follower`: the follower alone over LCM in real time (for a real base, or the
-    child of `run_hil`); writes its log to `log_file` if given."""
+    child of `run_hil`); writes its log to `log_file` if given.
+
+    Args:
+        start_at: the wall time of its clock's 0; None: as soon as it is ready; or a
+            callable returning it, called once it is ready (`start_time_from_stdin`).
+    """
     from diagrams.hil import build_follower_side, run_sample_clocked
 
     lcm = lcm_interface(url)

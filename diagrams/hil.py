@@ -31,7 +31,7 @@ import gc
 import math
 import os
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Union
 
 import numpy as np
 from pydrake.lcm import DrakeLcm
@@ -493,7 +493,8 @@ def idle_lead_s(config: ScenarioConfig) -> float:
 
 
 def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, duration_s: float, *,
-                       start_at: Optional[float] = None, seed: int = 0, trigger_channel: Optional[str] = None) -> dict:
+                       start_at: Union[None, float, Callable[[], float]] = None, seed: int = 0,
+                       trigger_channel: Optional[str] = None) -> dict:
     """Simulates the follower side clocked by its samples, and returns its log.
 
     The follower waits on the link; when a sample arrives (on `trigger_channel`, by default
@@ -512,7 +513,9 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
         lcm: the DrakeLcm of its LcmInterfaceSystem.
         config: the scenario it was built from.
         duration_s: the follower's clock stops here.
-        start_at: wall time (time.time()) of the clock's 0 (the world's); None: now.
+        start_at: wall time (time.time()) of the clock's 0 (the world's); None: now; or a
+            callable that returns it, called once the simulator is initialised (a handshake
+            with the world: `analysis.hil_run.run_hil`).
         seed: `SetRandomContext` seed.
         trigger_channel: the channel whose messages advance the clock (None: the sensor's).
 
@@ -540,6 +543,8 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     side.diagram.SetRandomContext(context, RandomGenerator(seed))
     simulator.set_target_realtime_rate(1.0)
     simulator.Initialize()
+    if callable(start_at):
+        start_at = start_at()
     # The pacing's clock starts hil.follower_pacing_lead_s before the world's: the samples
     # are the follower's clock, and pacing them again by this process's own start (which
     # wakes up to a few ms after start_at) would hold each answer back by that much (2.3 ms

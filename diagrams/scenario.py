@@ -187,8 +187,13 @@ class HilConfig:
     # command_applied_latency_ms_p50): the base's measured pose is predicted that far ahead
     # (systems/base_state_predictor.py); 0 = off.
     actuation_delay_s: float = 0.0014
-    # Both processes start their clocks at the same wall time, this long after launch.
-    start_delay_s: float = 4.0
+    # `pbdr hil` starts both clocks at the same wall time, this long after the follower
+    # process has said it is ready (its diagram built and its simulator initialised: the
+    # handshake of analysis/hil_run.py), so a follower that starts slowly on a loaded machine
+    # misses no sample; the world is built by then.
+    start_delay_s: float = 0.5
+    # How long `pbdr hil` waits for the follower process to say it is ready before it gives up.
+    ready_timeout_s: float = 120.0
     # SCHED_FIFO priority of both processes while they run (1-99; 0 = the OS's default
     # scheduling), as a robot's control processes run: shields the link's timing from other
     # load on the machine (20 s of sim-velocity beside two busy processes on this 2-core
@@ -208,7 +213,10 @@ class HilConfig:
     # on the link until the sample arrives. Its cost: up to twice this much of one core per
     # sensor period. Off by default: at 0.001 on the 2-core VM beside other load the loop saw
     # each sample 0.02-0.05 ms sooner but answered 0.03-0.19 ms slower (6 of 8 interleaved
-    # pairs), for 10% of a core (diagrams/hil.py, LinkWait); for an A/B on a quiet machine.
+    # pairs), for 10% of a core (diagrams/hil.py, LinkWait); on a quiet machine, pinned, no
+    # better than the default; and polling through the whole wait answers no sooner than
+    # sleeping through it: what is cold after the wait is the caches, not a halted CPU
+    # (BENCHMARKS.md, "Fourth pass").
     spin_before_sample_s: float = 0.0
     # The world's steps that start this long before each of its samples are paced by a
     # busy-wait on the wall clock instead of the simulator's sleep, so that the sample, its
@@ -450,8 +458,10 @@ def _validate_hil(hil: HilConfig) -> None:
         value = getattr(hil, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ScenarioError(f"hil.{key} must be non-negative, got {value!r}")
-    if not (isinstance(hil.poll_period_s, (int, float)) and hil.poll_period_s > 0):
-        raise ScenarioError(f"hil.poll_period_s must be positive, got {hil.poll_period_s!r}")
+    for key in ("poll_period_s", "ready_timeout_s"):
+        value = getattr(hil, key)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ScenarioError(f"hil.{key} must be positive, got {value!r}")
     if hil.controller_offset_s < hil.estimator_offset_s:
         raise ScenarioError("hil.controller_offset_s must not be before hil.estimator_offset_s")
     for key in ("world_cpus", "follower_cpus"):

@@ -156,8 +156,11 @@ def _parser():
     p.add_argument("--lcm", default=None, metavar="URL", help="LCM URL (default: the scenario's hil.lcm_url)")
     p.add_argument("--duration", type=_positive_seconds, default=None,
                    help="seconds to run (default: until interrupted)")
-    p.add_argument("--start-at", type=float, default=None, metavar="WALL",
-                   help="wall time (seconds since the epoch) at which the follower's clock starts")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--start-at", type=float, default=None, metavar="WALL",
+                       help="wall time (seconds since the epoch) at which the follower's clock starts")
+    start.add_argument("--start-on-stdin", action="store_true",
+                       help="once ready, say so on stdout and read the start time from stdin (pbdr hil's handshake)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE", help="write the follower's log (npz) here")
 
     p = verbs.add_parser("sweep", help="Monte Carlo sweep over seeds and settings")
@@ -302,12 +305,12 @@ def _run(args) -> int:
     if args.verb == "follower":
         import math
 
-        from analysis.hil_run import run_follower
+        from analysis.hil_run import run_follower, start_time_from_stdin
 
         config = _config(args)
         run_follower(scenario=config, url=args.lcm or config.hil.lcm_url,
                      duration_s=args.duration if args.duration is not None else math.inf,
-                     start_at=args.start_at, log_file=args.log)
+                     start_at=start_time_from_stdin if args.start_on_stdin else args.start_at, log_file=args.log)
         return 0
 
     config = _config(args)
@@ -339,12 +342,16 @@ def _run(args) -> int:
             record_run(tmp, "predict", config, horizons_s=list(args.horizons))
         print(f"wrote {out}")
     elif args.verb == "hil":
-        from analysis.hil_run import run_hil
+        from analysis.hil_run import FollowerProcessError, run_hil
 
-        with atomic_run_folder(out, args.force) as tmp:
-            metrics = run_hil(scenario=config, out_dir=tmp, kill_follower_at_s=args.kill_follower_at,
-                              figures=not args.no_figures)
-            record_run(tmp, "hil", config)
+        try:
+            with atomic_run_folder(out, args.force) as tmp:
+                metrics = run_hil(scenario=config, out_dir=tmp, kill_follower_at_s=args.kill_follower_at,
+                                  figures=not args.no_figures)
+                record_run(tmp, "hil", config)
+        except FollowerProcessError as e:
+            sys.stderr.write(f"pbdr hil: {e}; no run folder written\n")
+            return 1
         line = (f"wrote {out}: command latency p50 {metrics['command_latency_ms_p50']:.2f} ms, "
                 f"p99 {metrics['command_latency_ms_p99']:.2f} ms, missed periods {metrics['missed_periods']}")
         if "pos_err_mean_m" in metrics:

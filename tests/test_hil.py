@@ -18,6 +18,13 @@ ROOT = Path(__file__).resolve().parent.parent
 DT = 0.01
 
 
+def pbdr_hil(out, scenario: str, duration_s: float, *args: str) -> subprocess.CompletedProcess:
+    """`pbdr hil --scenario S --duration D --out OUT ARGS...` as a user runs it."""
+    return subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", scenario, "--duration",
+                           f"{duration_s:g}", "--out", str(out), *args],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
 def test_a_message_round_trips_and_a_malformed_one_is_refused():
     from drake import lcmt_drake_signal
 
@@ -106,9 +113,7 @@ def test_latency_and_missed_periods_from_arrivals():
 @pytest.mark.slow
 def test_killing_the_follower_brings_the_base_to_rest_within_its_bounds(tmp_path):
     out = tmp_path / "hil"
-    proc = subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", "sim-velocity", "--duration", "5",
-                           "--kill-follower-at", "3", "--no-figures", "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = pbdr_hil(out, "sim-velocity", 5, "--kill-follower-at", "3", "--no-figures")
     assert proc.returncode == 0, proc.stderr
     log = np.load(out / "log.npz")
     metrics = json.loads((out / "metrics.json").read_text())
@@ -131,9 +136,7 @@ def test_killing_the_follower_brings_the_base_to_rest_within_its_bounds(tmp_path
 @pytest.mark.slow
 def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path):
     out = tmp_path / "hil"
-    proc = subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", "sim-velocity", "--duration", "6",
-                           "--no-figures", "--out", str(out), "--set", "controller.weight_decay=1"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = pbdr_hil(out, "sim-velocity", 6, "--no-figures", "--set", "controller.weight_decay=1")
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["mpc_failures"] == 0
@@ -146,8 +149,7 @@ def test_an_lrf_scan_run_over_lcm_sends_scans_and_follows(tmp_path):
     """experiment-velocity over LCM: the world sends PBDR_SCAN, the follower's perception
     measures from nearly every scan, and the robot follows."""
     out = tmp_path / "hil"
-    proc = subprocess.run([sys.executable, "-m", "pbdr", "hil", "--scenario", "experiment-velocity", "--duration", "6",
-                           "--no-figures", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = pbdr_hil(out, "experiment-velocity", 6, "--no-figures")
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["mpc_failures"] == 0 and metrics["bound_violations"] == 0
@@ -431,3 +433,76 @@ def test_the_worlds_busy_wait_paces_only_the_steps_just_before_its_samples():
     spin = world_spin(load_scenario("sim-velocity", ["hil.world_spin_before_sample_s=0.001"]))
     assert spin.before_moment(over_lcm(config).sensor.offset_s)
     assert not spin.before_moment(over_lcm(config).sensor.offset_s + 0.5 * config.sensor.period_s)
+
+
+def _child(code: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def test_the_handshake_waits_for_the_followers_ready_line_then_hands_it_the_start_time():
+    from analysis.hil_run import READY_LINE, await_ready
+
+    child = _child("import sys, time\n"
+                   "time.sleep(0.3)\n"
+                   f"print({READY_LINE!r}, flush=True)\n"
+                   "sys.exit(0 if float(sys.stdin.readline()) == 12.5 else 3)\n")
+    await_ready(child, timeout_s=30.0)
+    child.stdin.write("12.5\n")
+    child.stdin.flush()
+    child.communicate(timeout=30)
+    assert child.returncode == 0
+
+
+def test_the_handshake_reports_a_follower_that_ends_or_stays_silent():
+    from analysis.hil_run import FollowerProcessError, await_ready
+
+    ended = _child("import sys\nsys.stderr.write('no scenario here\\n')\nsys.exit(4)\n")
+    with pytest.raises(FollowerProcessError, match="ended before it was ready.*exit 4.*no scenario here"):
+        await_ready(ended, timeout_s=30.0)
+    silent = _child("import time\ntime.sleep(60)\n")
+    with pytest.raises(FollowerProcessError, match="did not get ready within 0.5 s"):
+        await_ready(silent, timeout_s=0.5)
+    assert silent.poll() is not None  # killed
+    chatty = _child("print('hello', flush=True)\nimport time\ntime.sleep(60)\n")
+    with pytest.raises(FollowerProcessError, match="wrote 'hello'"):
+        await_ready(chatty, timeout_s=30.0)
+    chatty.kill()
+    chatty.wait()
+
+
+def test_the_followers_side_of_the_handshake_says_ready_and_reads_its_start_time():
+    from analysis.hil_run import READY_LINE
+
+    code = "from analysis.hil_run import start_time_from_stdin\nprint(start_time_from_stdin())\n"
+    out = subprocess.run([sys.executable, "-c", code], input="1765000000.25\n", capture_output=True, text=True,
+                         cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == [READY_LINE, "1765000000.25"]
+    closed = subprocess.run([sys.executable, "-c", code], input="", capture_output=True, text=True, cwd=ROOT,
+                            timeout=120)
+    assert closed.returncode == 1 and "no start time on stdin" in closed.stderr
+
+
+@pytest.mark.slow
+def test_the_clocks_start_once_the_follower_is_ready_however_long_it_took(tmp_path):
+    """With the clocks' 0 only 20 ms after the follower says it is ready (its start takes
+    seconds: imports, its diagram, its simulator), it answers from the first period on."""
+    out = tmp_path / "hil"
+    proc = pbdr_hil(out, "sim-velocity", 3, "--no-figures", "--set", "hil.start_delay_s=0.02")
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["commands_received"] >= 0.97 * metrics["scored_periods"]
+    # both clocks started together: the follower's pacing hil.follower_pacing_lead_s ahead
+    lead_ms = 1000.0 * load_scenario("sim-velocity").hil.follower_pacing_lead_s
+    assert -lead_ms - 5.0 < metrics["clock_offset_ms"] < 5.0
+
+
+def test_pbdr_hil_ends_with_one_line_when_the_follower_is_not_ready_in_time(tmp_path):
+    out = tmp_path / "hil"
+    proc = pbdr_hil(out, "sim-velocity", 2, "--set", "hil.ready_timeout_s=0.001")
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "pbdr hil: the follower process did not get ready within 0.001 s (hil.ready_timeout_s); "
+        "no run folder written"]
+    assert list(tmp_path.iterdir()) == []

@@ -83,9 +83,12 @@ def test_interrupted_simulation_cleans_up_its_temporary_folder(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.time() + 60
+    # the run folder's partial twin appears once the simulation is under way (imports and the
+    # diagram take seconds, more on a loaded machine); interrupted only then
+    deadline = time.time() + 180
     while time.time() < deadline and not any(p.name.startswith(".run.partial-") for p in tmp_path.iterdir()):
         time.sleep(0.1)
+    assert any(p.name.startswith(".run.partial-") for p in tmp_path.iterdir()), "the run never started"
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
