@@ -27,8 +27,8 @@ import numpy as np
 
 from analysis.metrics import compute_metrics
 from analysis.run_folder import RunFolderError, provenance, write_json
-from diagrams.hil import (FOLLOWER_TIMING_COLUMNS, build_world, command_arrivals, lcm_interface, lcm_threads,
-                          pinned_to, run_realtime, sensor_link, world_spin)
+from diagrams.hil import (FOLLOWER_TIMING_COLUMNS, SIDE_LOG_EXTRAS, build_world, command_arrivals, lcm_interface,
+                          lcm_threads, pinned_to, run_realtime, sensor_link, world_spin)
 from diagrams.lcm_tap import ArrivalTap
 from diagrams.scenario import ScenarioConfig, dump_scenario
 from diagrams.simulate import simulator_config
@@ -128,7 +128,7 @@ def _join(world: dict, follower: dict, period_s: float) -> dict:
     """The world's log with the follower's signals on the world's samples (both log at the
     control period from the same start). `command` is what the follower sent (what its
     bounds apply to, as in `pbdr simulate`); `applied_command` what the base was given."""
-    log = {k: v for k, v in world.items() if k not in ("wall_start", "steps")}
+    log = {k: v for k, v in world.items() if k not in SIDE_LOG_EXTRAS}
     log["applied_command"] = log.pop("command")
     k_world = np.round(world["t"] / period_s).astype(int)
     k_follower = np.round(follower["t"] / period_s).astype(int)
@@ -136,7 +136,7 @@ def _join(world: dict, follower: dict, period_s: float) -> dict:
     rows = np.array([index.get(k, -1) for k in k_world])
     ok = rows >= 0
     for name, values in follower.items():
-        if name in ("t", "wall_start", "steps"):
+        if name == "t" or name in SIDE_LOG_EXTRAS:
             continue
         joined = np.full((len(k_world), values.shape[1]), np.nan)
         joined[ok] = values[rows[ok]]
@@ -341,7 +341,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         metrics = {**compute_metrics(log, scenario, duration), **timing}
         metrics["realtime_factor"] = 1.0
     else:
-        log = {k: v for k, v in log.items() if k not in ("wall_start", "steps")}
+        log = {k: v for k, v in log.items() if k not in SIDE_LOG_EXTRAS}
         metrics.update(scenario=scenario.name, seed=int(scenario.sim.seed), duration_s=duration)
     metrics["follower_killed_at_s"] = kill_follower_at_s if killed[0] else None
     np.savez_compressed(out_dir / "log.npz", **log)
@@ -355,14 +355,36 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     return metrics
 
 
+def follower_banner(scenario: ScenarioConfig, url: str) -> str:
+    """The line `pbdr follower` starts with: what it listens to and sends, and on which URL."""
+    return (f"pbdr follower: {scenario.name} on {url}: waiting for {sensor_link(scenario).channel} and "
+            f"PBDR_BASE_STATE, commands on PBDR_COMMAND; Ctrl-C stops it")
+
+
+def follower_summary(log: dict, control_start_s: float) -> dict:
+    """What a `pbdr follower` run did, from its log (`run_sample_clocked`): samples answered,
+    the last sample's time [s] on the world's clock, the answer's p50 / p99 [ms] after the
+    control start (the estimator, MPC and publication: `follower_compute_ms`; None without
+    samples there) and whether Ctrl-C ended it."""
+    rows = np.asarray(log["follower_timing"], dtype=float).reshape(-1, len(FOLLOWER_TIMING_COLUMNS))
+    parts = follower_timing_metrics(rows, 0.0, control_start_s)
+    return {"samples_answered": int(len(rows)),
+            "last_sample_s": float(rows[-1, 0]) if len(rows) else None,
+            "answer_ms_p50": parts["follower_compute_ms_p50"], "answer_ms_p99": parts["follower_compute_ms_p99"],
+            "interrupted": bool(log["interrupted"][0])}
+
+
 def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start_at=None,
-                 log_file=None) -> None:
+                 log_file=None) -> dict:
     """`pbdr follower`: the follower alone over LCM in real time (for a real base, or the
-    child of `run_hil`); writes its log to `log_file` if given.
+    child of `run_hil`); writes its log to `log_file` if given, also when Ctrl-C ends it.
 
     Args:
         start_at: the wall time of its clock's 0; None: as soon as it is ready; or a
             callable returning it, called once it is ready (`start_time_from_stdin`).
+
+    Returns:
+        `follower_summary` of the run.
     """
     from diagrams.hil import build_follower_side, run_sample_clocked
 
@@ -370,7 +392,9 @@ def run_follower(*, scenario: ScenarioConfig, url: str, duration_s: float, start
     side = build_follower_side(scenario, lcm)
     with pinned_to(scenario.hil.follower_cpus):
         log = run_sample_clocked(side, lcm, scenario, duration_s, start_at=start_at, seed=scenario.sim.seed)
+    summary = follower_summary(log, scenario.sim.control_start_s)
     if log_file is not None:
         tmp = Path(str(log_file) + ".part.npz")
-        np.savez_compressed(tmp, **log)
+        np.savez_compressed(tmp, **{k: v for k, v in log.items() if k != "interrupted"})
         os.replace(tmp, log_file)
+    return summary

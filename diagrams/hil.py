@@ -349,6 +349,10 @@ def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
 
 
+# The entries of a side's log that are not logged signals (`side_log`, `run_sample_clocked`).
+SIDE_LOG_EXTRAS = ("wall_start", "steps", "interrupted")
+
+
 def side_log(side: LcmSide, simulator, wall_start: float) -> dict:
     """A side's log after its run: (K, n) arrays per logged signal, "t", "wall_start" (the
     wall time of its clock's 0) and "steps" (the simulator's step count)."""
@@ -520,7 +524,8 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
         trigger_channel: the channel whose messages advance the clock (None: the sensor's).
 
     Returns:
-        dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps".
+        dict of (K, n) arrays per logged signal plus "t", "wall_start", "steps", and
+        "interrupted" ([1.0] when Ctrl-C ended the run: the log then holds what had run).
     """
     from pydrake.common import RandomGenerator
 
@@ -562,15 +567,17 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     gc.disable()
     try:
         with realtime_scheduling(h.realtime_priority, lcm_threads(lcm)):
-            rows = _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, h.base_state_wait_s,
-                                   wall_start, lambda: _note_receipts(tap.drain(), received),
-                                   idle_lead_s(config), LinkWait(lcm, config.sensor.period_s, h.spin_before_sample_s))
+            rows, interrupted = _follow_samples(
+                simulator, lcm, newest, trigger, lead_s, duration_s, h.base_state_wait_s, wall_start,
+                lambda: _note_receipts(tap.drain(), received), idle_lead_s(config),
+                LinkWait(lcm, config.sensor.period_s, h.spin_before_sample_s))
     finally:
         gc.enable()
         _note_receipts(tap.drain(), received)
         tap.close()
     log = side_log(side, simulator, wall_start)
     log["follower_timing"] = _kernel_receive_times(rows, received)
+    log["interrupted"] = np.array([float(interrupted)])
     return log
 
 
@@ -658,37 +665,43 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
     sample's own events lie between its arrival and its answer.
 
     Returns:
-        per answered sample [time stamp, nan, seen, base state in, answered] (wall times:
-        when the loop saw it, when the base state of its period was in, when the simulator
-        had run the estimator, the MPC and the command's publication).
+        (rows, interrupted): per answered sample [time stamp, nan, seen, base state in,
+        answered] (wall times: when the loop saw it, when the base state of its period was
+        in, when the simulator had run the estimator, the MPC and the command's
+        publication); whether a KeyboardInterrupt (Ctrl-C) ended the loop, which then
+        returns what it has.
     """
     context = simulator.get_context()
     done = -math.inf
     rows = []
     wait = LinkWait(lcm, 0.0, 0.0) if link_wait is None else link_wait
-    while context.get_time() < duration_s:
-        wait.wait()
-        t = newest[trigger]
-        if t > done:
-            seen = time.time()
-            wait_until = seen + base_state_wait_s
-            while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
-                lcm.HandleSubscriptions(0)
-            ready = time.time()
-            done = t
-            simulator.AdvanceTo(min(t + lead_s, duration_s))
-            rows.append((t, math.nan, seen, ready, time.time()))
-            wait.answered(t, seen)
-            if after_answer is not None:
-                after_answer()
-            # the period's remaining events (the logger's at the period's start among them)
-            # run now, while the follower waits, not between the next sample and its answer
-            idle_until = min(t + idle_lead_s, duration_s)
-            if idle_until > context.get_time():
-                simulator.AdvanceTo(idle_until)
-        elif time.time() - wall_start > duration_s + 1.0:
-            break
-    return rows
+    try:
+        while context.get_time() < duration_s:
+            wait.wait()
+            t = newest[trigger]
+            if t > done:
+                seen = time.time()
+                wait_until = seen + base_state_wait_s
+                while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
+                    lcm.HandleSubscriptions(0)
+                ready = time.time()
+                done = t
+                simulator.AdvanceTo(min(t + lead_s, duration_s))
+                rows.append((t, math.nan, seen, ready, time.time()))
+                wait.answered(t, seen)
+                if after_answer is not None:
+                    after_answer()
+                # the period's remaining events (the logger's at the period's start among
+                # them) run now, while the follower waits, not between the next sample and
+                # its answer
+                idle_until = min(t + idle_lead_s, duration_s)
+                if idle_until > context.get_time():
+                    simulator.AdvanceTo(idle_until)
+            elif time.time() - wall_start > duration_s + 1.0:
+                break
+    except KeyboardInterrupt:
+        return rows, True
+    return rows, False
 
 
 def _note_receipts(tapped, received: dict) -> None:

@@ -203,6 +203,18 @@ def _yaml_string(path) -> str:
     return "'" + str(path).replace("'", "''") + "'"
 
 
+def _follower_line(summary: dict, log_file) -> str:
+    """The line `pbdr follower` ends with (`analysis.hil_run.follower_summary`)."""
+    line = f"pbdr follower: {'interrupted; ' if summary['interrupted'] else ''}answered {summary['samples_answered']} samples"
+    if summary["last_sample_s"] is not None:
+        line += f" (the last at {summary['last_sample_s']:.2f} s)"
+    if summary["answer_ms_p50"] is not None:
+        line += f", its answer p50 {summary['answer_ms_p50']:.2f} / p99 {summary['answer_ms_p99']:.2f} ms"
+    if log_file is not None:
+        line += f"; log written to {log_file}"
+    return line
+
+
 def _reach_line(share: dict) -> str:
     """The summary line on how much of the target's motion the robot's bounds cannot follow."""
     text = ", ".join(f"{kind} {100 * value:.1f}%" for kind, value in share.items())
@@ -305,13 +317,19 @@ def _run(args) -> int:
     if args.verb == "follower":
         import math
 
-        from analysis.hil_run import run_follower, start_time_from_stdin
+        from analysis.hil_run import follower_banner, run_follower, start_time_from_stdin
 
         config = _config(args)
-        run_follower(scenario=config, url=args.lcm or config.hil.lcm_url,
-                     duration_s=args.duration if args.duration is not None else math.inf,
-                     start_at=start_time_from_stdin if args.start_on_stdin else args.start_at, log_file=args.log)
-        return 0
+        url = args.lcm or config.hil.lcm_url
+        if not args.start_on_stdin:  # (the handshake's stdout carries its ready line alone)
+            print(follower_banner(config, url), flush=True)
+        summary = run_follower(scenario=config, url=url,
+                               duration_s=args.duration if args.duration is not None else math.inf,
+                               start_at=start_time_from_stdin if args.start_on_stdin else args.start_at,
+                               log_file=args.log)
+        if not args.start_on_stdin:
+            print(_follower_line(summary, args.log), flush=True)
+        return 130 if summary["interrupted"] else 0
 
     config = _config(args)
     out = args.out or _default_out(args.verb, config.name)
@@ -396,7 +414,8 @@ def main(argv=None) -> int:
         sys.stderr.write(f"pbdr {args.verb}: {e}\n")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        sys.stderr.write(f"pbdr {args.verb}: interrupted; no run folder written\n")
+        writes_folder = args.verb not in ("follower", "view", "show", "scenarios", "bench")
+        sys.stderr.write(f"pbdr {args.verb}: interrupted" + ("; no run folder written\n" if writes_folder else "\n"))
         return 130
 
 

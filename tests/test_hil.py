@@ -506,3 +506,41 @@ def test_pbdr_hil_ends_with_one_line_when_the_follower_is_not_ready_in_time(tmp_
         "pbdr hil: the follower process did not get ready within 0.001 s (hil.ready_timeout_s); "
         "no run folder written"]
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_the_follower_alone_answers_a_world_and_keeps_its_log_when_stopped_with_ctrl_c(tmp_path):
+    """`pbdr follower` as a lab runs it beside a real base (here the simulated world, in this
+    process): it says what it waits for, answers, and on Ctrl-C writes its log and says what
+    it did (exit 130)."""
+    import signal
+
+    from diagrams.hil import run_realtime
+
+    url = "udpm://239.255.76.67:7683?ttl=0"
+    log_file = tmp_path / "follower.npz"
+    follower = subprocess.Popen([sys.executable, "-m", "pbdr", "follower", "--scenario", "sim-velocity", "--lcm", url,
+                                 "--log", str(log_file)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    try:
+        assert "waiting for PBDR_MEASUREMENT and PBDR_BASE_STATE" in follower.stdout.readline()
+        config = load_scenario("sim-velocity")
+        lcm = lcm_interface(url)
+        world = build_world(config, lcm)
+        run_realtime(world, 3.0, seed=0)
+        follower.send_signal(signal.SIGINT)
+        out, err = follower.communicate(timeout=60)
+    finally:
+        if follower.poll() is None:
+            follower.kill()
+    assert follower.returncode == 130, err
+    assert "Traceback" not in err
+    assert out.startswith("pbdr follower: interrupted; answered ") and f"log written to {log_file}" in out
+    answered = int(out.split("answered ")[1].split()[0])
+    assert answered >= 250  # 3 s of samples at 100 Hz, less the follower's start
+    with np.load(log_file) as log:
+        assert "interrupted" not in log.files
+        timing = log["follower_timing"]
+        assert len(timing) == answered
+        command = log["command"]
+    assert np.isfinite(command).all() and np.abs(command).max() > 0.0  # it commanded the base
