@@ -180,7 +180,7 @@ def await_ready(child: subprocess.Popen, timeout_s: float) -> None:
                 child.kill()
                 child.wait()
                 raise FollowerProcessError(f"the follower process did not get ready within {timeout_s:g} s "
-                                   f"(hil.ready_timeout_s)")
+                                           f"(hil.ready_timeout_s)")
             if selector.select(timeout=min(left, 0.5)):
                 line = child.stdout.readline()
                 if line.strip() == READY_LINE:
@@ -189,8 +189,14 @@ def await_ready(child: subprocess.Popen, timeout_s: float) -> None:
                     err = child.stderr.read() if child.stderr is not None else ""
                     code = child.wait()
                     raise FollowerProcessError(f"the follower process ended before it was ready (exit {code}): "
-                                       f"{err.strip().splitlines()[-1:]}")
+                                               f"{_last_line(err)}")
                 raise FollowerProcessError(f"the follower process wrote {line.strip()!r} instead of {READY_LINE!r}")
+
+
+def _last_line(text: str) -> str:
+    """The last non-empty line of a process's stderr, or a note that it wrote none."""
+    lines = [line for line in (text or "").strip().splitlines() if line.strip()]
+    return lines[-1].strip() if lines else "(nothing on its stderr)"
 
 
 def start_time_from_stdin() -> float:
@@ -255,12 +261,12 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
     child = subprocess.Popen(follower_command_line(scenario_file, scenario.hil.lcm_url, duration, follower_log),
                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # the world is built while the follower starts; the clocks' 0 is set once it is ready
-    lcm = lcm_interface(scenario.hil.lcm_url)
-    world = build_world(scenario, lcm)
-    record, pickups = command_arrivals(world)
     try:
+        lcm = lcm_interface(scenario.hil.lcm_url)
+        world = build_world(scenario, lcm)
+        record, pickups = command_arrivals(world)
         await_ready(child, scenario.hil.ready_timeout_s)
-    except FollowerProcessError:
+    except BaseException:
         child.kill()
         child.wait()
         raise
@@ -305,7 +311,7 @@ def run_hil(*, scenario: ScenarioConfig, out_dir, kill_follower_at_s: float = No
         child.kill()
         _, err = child.communicate()
     if child.returncode != 0 and not killed[0]:
-        raise FollowerProcessError(f"the follower process failed (exit {child.returncode}): {err.strip().splitlines()[-1:]}")
+        raise FollowerProcessError(f"the follower process failed (exit {child.returncode}): {_last_line(err)}")
     tap.drain()
     sent.drain()
     tapped = tap.available
@@ -359,6 +365,16 @@ def follower_banner(scenario: ScenarioConfig, url: str) -> str:
     """The line `pbdr follower` starts with: what it listens to and sends, and on which URL."""
     return (f"pbdr follower: {scenario.name} on {url}: waiting for {sensor_link(scenario).channel} and "
             f"PBDR_BASE_STATE, commands on PBDR_COMMAND; Ctrl-C stops it")
+
+
+def announced_start(scenario: ScenarioConfig, url: str, start_at=None):
+    """`run_follower`'s start_at for `pbdr follower` alone: once the follower is ready (its
+    diagram built, its simulator initialised), prints `follower_banner` and starts at once, or
+    at the wall time start_at."""
+    def start() -> float:
+        print(follower_banner(scenario, url), flush=True)
+        return time.time() if start_at is None else float(start_at)
+    return start
 
 
 def follower_summary(log: dict, control_start_s: float) -> dict:

@@ -317,16 +317,15 @@ def _run(args) -> int:
     if args.verb == "follower":
         import math
 
-        from analysis.hil_run import follower_banner, run_follower, start_time_from_stdin
+        from analysis.hil_run import announced_start, run_follower, start_time_from_stdin
 
         config = _config(args)
         url = args.lcm or config.hil.lcm_url
-        if not args.start_on_stdin:  # (the handshake's stdout carries its ready line alone)
-            print(follower_banner(config, url), flush=True)
+        # pbdr hil's handshake (its stdout carries the ready line alone), or the banner once ready
+        start = start_time_from_stdin if args.start_on_stdin else announced_start(config, url, args.start_at)
         summary = run_follower(scenario=config, url=url,
                                duration_s=args.duration if args.duration is not None else math.inf,
-                               start_at=start_time_from_stdin if args.start_on_stdin else args.start_at,
-                               log_file=args.log)
+                               start_at=start, log_file=args.log)
         if not args.start_on_stdin:
             print(_follower_line(summary, args.log), flush=True)
         return 130 if summary["interrupted"] else 0

@@ -511,8 +511,8 @@ def test_pbdr_hil_ends_with_one_line_when_the_follower_is_not_ready_in_time(tmp_
 @pytest.mark.slow
 def test_the_follower_alone_answers_a_world_and_keeps_its_log_when_stopped_with_ctrl_c(tmp_path):
     """`pbdr follower` as a lab runs it beside a real base (here the simulated world, in this
-    process): it says what it waits for, answers, and on Ctrl-C writes its log and says what
-    it did (exit 130)."""
+    process): once ready it says what it waits for, answers, and on Ctrl-C writes its log and
+    says what it did (exit 130)."""
     import signal
 
     from diagrams.hil import run_realtime
@@ -537,7 +537,7 @@ def test_the_follower_alone_answers_a_world_and_keeps_its_log_when_stopped_with_
     assert "Traceback" not in err
     assert out.startswith("pbdr follower: interrupted; answered ") and f"log written to {log_file}" in out
     answered = int(out.split("answered ")[1].split()[0])
-    assert answered >= 250  # 3 s of samples at 100 Hz, less the follower's start
+    assert answered >= 285  # 3 s of samples at 100 Hz: the world started once the follower was ready
     with np.load(log_file) as log:
         assert "interrupted" not in log.files
         timing = log["follower_timing"]
