@@ -203,6 +203,18 @@ def _yaml_string(path) -> str:
     return "'" + str(path).replace("'", "''") + "'"
 
 
+def _latency_parts_line(metrics: dict) -> str:
+    """Whose the latency of a `pbdr hil` run is: how late the world sent its samples and how
+    long the follower took to answer (p50 / p99; the parts measured in the run)."""
+    parts = []
+    for key, what in (("measurement_publish_lag_ms", "the world sent its samples"),
+                      ("follower_compute_ms", "the follower answered in")):
+        p50, p99 = metrics.get(f"{key}_p50"), metrics.get(f"{key}_p99")
+        if p50 is not None and p99 is not None:
+            parts.append(f"{what} {p50:.2f} / {p99:.2f} ms" + (" late" if key.startswith("measurement") else ""))
+    return "of it: " + "; ".join(parts) + " (p50 / p99)" if parts else ""
+
+
 def _follower_line(summary: dict, log_file) -> str:
     """The line `pbdr follower` ends with (`analysis.hil_run.follower_summary`)."""
     line = f"pbdr follower: {'interrupted; ' if summary['interrupted'] else ''}answered {summary['samples_answered']} samples"
@@ -375,6 +387,9 @@ def _run(args) -> int:
             line += (f", pos_err_mean {metrics['pos_err_mean_m'] * 100:.2f} cm, "
                      f"bound_violations {metrics['bound_violations']}")
         print(line)
+        parts = _latency_parts_line(metrics)
+        if parts:
+            print("  " + parts)
     elif args.verb == "leader":
         from analysis.leader_report import write_leader_run
 

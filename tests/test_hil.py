@@ -138,6 +138,9 @@ def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path):
     out = tmp_path / "hil"
     proc = pbdr_hil(out, "sim-velocity", 6, "--no-figures", "--set", "controller.weight_decay=1")
     assert proc.returncode == 0, proc.stderr
+    # the summary says whose the latency is: the world's lateness and the follower's answer
+    parts = proc.stdout.splitlines()[1]
+    assert parts.startswith("  of it: the world sent its samples ") and "; the follower answered in " in parts
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["mpc_failures"] == 0
     assert metrics["commands_received"] > 0.9 * metrics["scored_periods"]
