@@ -207,11 +207,11 @@ def _latency_parts_line(metrics: dict) -> str:
     """Whose the latency of a `pbdr hil` run is: how late the world sent its samples and how
     long the follower took to answer (p50 / p99; the parts measured in the run)."""
     parts = []
-    for key, what in (("measurement_publish_lag_ms", "the world sent its samples"),
-                      ("follower_compute_ms", "the follower answered in")):
+    for key, text in (("measurement_publish_lag_ms", "the world sent its samples {} ms late"),
+                      ("follower_compute_ms", "the follower answered in {} ms")):
         p50, p99 = metrics.get(f"{key}_p50"), metrics.get(f"{key}_p99")
         if p50 is not None and p99 is not None:
-            parts.append(f"{what} {p50:.2f} / {p99:.2f} ms" + (" late" if key.startswith("measurement") else ""))
+            parts.append(text.format(f"{p50:.2f} / {p99:.2f}"))
     return "of it: " + "; ".join(parts) + " (p50 / p99)" if parts else ""
 
 
