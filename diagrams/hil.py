@@ -12,7 +12,8 @@ perception runs in the follower. That channel's messages clock the follower
 (`run_sample_clocked`).
 
 Both sides are Drake diagrams with an `LcmInterfaceSystem` (`LcmSubscriberSystem` /
-`LcmPublisherSystem` per channel, `systems.lcm_signal.CHANNELS`), simulated with
+`LcmPublisherSystem` per channel, `systems.lcm_signal.CHANNELS`; a world with
+hil.poll_period_s 0 has none and waits on the link itself: `diagrams.world_clock`), simulated with
 `Simulator.set_target_realtime_rate(1.0)`, their clocks started at the same wall time
 (`start_at`), optionally under SCHED_FIFO (`hil.realtime_priority`). The world runs in real
 time (`run_realtime`). The follower is clocked by its samples (`run_sample_clocked`): it
@@ -46,6 +47,8 @@ from diagrams.follower import MEASUREMENTS, SCANS, add_follower
 from diagrams.lcm_tap import ArrivalTap
 from diagrams.logging import log_ports
 from diagrams.scenario import ScenarioConfig
+from diagrams.stop_request import StopRequest
+from diagrams.world_clock import CommandIntake, advance_on_the_link
 from systems.base_state_predictor import BaseStatePredictor
 from systems.lcm_signal import CHANNELS, SignalMessage, message_timestamp
 from systems.command_watchdog import CommandWatchdog, WatchdogParams
@@ -247,14 +250,33 @@ class LcmSide:
     logger: object
     rows: Dict[str, slice]
     blocks: Dict[str, object]
+    # A world that waits on the link between its moments (hil.poll_period_s 0:
+    # `diagrams.world_clock`): its command intake and its publications' (period_s, offset_s).
+    intake: Optional[CommandIntake] = None
+    moments: tuple = ()
+
+
+# A world that waits on the link (hil.poll_period_s 0) advances to this long before each
+# sample, so that the events due before it are done when the sample's time comes (measured:
+# without it, sim-velocity's samples went out 1.5 ms late p50, against 0.4 ms ticking
+# every 0.2 ms).
+SAMPLE_PREPARE_S = 0.001
 
 
 def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     """The world side: leader, sensor, base, watchdog, and their channels."""
     config = over_lcm(config)
     builder = DiagramBuilder()
-    lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
-    _poll(builder, config.hil.poll_period_s)
+    # hil.poll_period_s > 0: Drake's LcmInterfaceSystem takes in what arrived at each step,
+    # a step at least that often; 0: no ticks, the world waits on the link between its
+    # moments and takes each command in at its arrival (`diagrams.world_clock`)
+    if config.hil.poll_period_s > 0:
+        intake = None
+        lcm_system = builder.AddSystem(LcmInterfaceSystem(lcm))
+        _poll(builder, config.hil.poll_period_s)
+    else:
+        intake = CommandIntake(lcm, "PBDR_COMMAND")
+        lcm_system = lcm
     leader_params = params.leader_params(config)
     leader = add_leader(builder, **leader_params)
     sensor = add_sensor(builder, **params.sensor_params(config))
@@ -287,7 +309,7 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     publisher = _publisher(builder, "PBDR_BASE_STATE", lcm_system, c.dt, config.sensor.offset_s + delay)
     builder.Connect(encoder.get_output_port(0), publisher.get_input_port(0))
     # PBDR_COMMAND -> watchdog -> base
-    subscriber = _subscriber(builder, "PBDR_COMMAND", lcm_system)
+    subscriber = _subscriber(builder, "PBDR_COMMAND", lcm_system if intake is None else intake.inner)
     decoder = builder.AddSystem(SignalDecoder("PBDR_COMMAND", NO_COMMAND))
     builder.Connect(subscriber.get_output_port(0), decoder.get_input_port(0))
     kind = command_kind_of_controller(c.kind)
@@ -302,7 +324,14 @@ def build_world(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
     logger, rows = log_ports(builder, {name: blocks[b].GetOutputPort(p) for name, (b, p) in signals.items()}, c.dt)
     diagram = builder.Build()
     diagram.set_name("World")
-    return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks)
+    # the world's moments on the wall clock: SAMPLE_PREPARE_S before each sample (the events
+    # due before it, the loggers' and the watchdog's, run then, not after the sample's time),
+    # each sample, and the publications of the samples and the base state
+    sample_s, period_s = config.sensor.offset_s, config.sensor.period_s
+    moments = ((period_s, (sample_s - SAMPLE_PREPARE_S) % period_s), (period_s, sample_s),
+               (period_s, sample_s + delay), (c.dt, sample_s + delay))
+    return LcmSide(diagram=diagram, logger=logger, rows=rows, blocks=blocks, intake=intake,
+                   moments=tuple(sorted(set(moments))))
 
 
 def build_follower_side(config: ScenarioConfig, lcm: DrakeLcm) -> LcmSide:
@@ -394,14 +423,15 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     side.diagram.SetRandomContext(context, RandomGenerator(seed))
     if integrator is not None:
         ApplySimulatorConfig(integrator, simulator)
-    simulator.set_target_realtime_rate(1.0)
+    # the simulator paces itself, or (a world with an intake) the link loop paces it
+    simulator.set_target_realtime_rate(1.0 if side.intake is None else 0.0)
     stopped = [False]
     paced_from = [None]  # the wall time of simulated 0, once the real-time pacing counts
 
     def on_step(root_context):
         if monitor is not None:
             monitor(root_context)
-        if spin is not None and paced_from[0] is not None:
+        if spin is not None and paced_from[0] is not None and side.intake is None:
             spin.pace(root_context.get_time(), paced_from[0])
         if should_stop is not None and should_stop():
             stopped[0] = True
@@ -410,6 +440,9 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
 
     simulator.set_monitor(on_step)
     simulator.Initialize()
+    # No garbage-collection pauses (a few ms each) inside a real-time run: collected before
+    # its start (a collection after it would start the world that far behind), then off.
+    gc.collect()
     if start_at is not None:
         time.sleep(max(0.0, start_at - time.time()))
     # The real-time pacing counts from here (Initialize's own duration varies by side):
@@ -417,12 +450,14 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     simulator.ResetStatistics()
     wall_start = time.time()
     paced_from[0] = wall_start
-    # No garbage-collection pauses (a few ms each) inside a real-time run; collected after.
-    gc.collect()
     gc.disable()
     try:
         with realtime_scheduling(priority, helper_threads):
-            simulator.AdvanceTo(duration_s)
+            if side.intake is None:
+                simulator.AdvanceTo(duration_s)
+            else:
+                advance_on_the_link(simulator, side.intake, side.moments, duration_s, wall_start,
+                                    spin_s=0.0 if spin is None else spin.spin_s, stopped=lambda: stopped[0])
     finally:
         gc.enable()
     return side_log(side, simulator, wall_start)
@@ -449,6 +484,11 @@ class SpinPacing:
         self._offset_s = float(offset_s)
         self._spin_s = float(spin_s)
         self.spun_s = 0.0  # wall seconds spent polling (the busy-wait's CPU cost)
+
+    @property
+    def spin_s(self) -> float:
+        """How long before each moment the pacing busy-waits [s]."""
+        return self._spin_s
 
     def before_moment(self, t: float) -> bool:
         """Whether simulated time t is within spin_s before a moment (or at one)."""
@@ -555,6 +595,7 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     # wakes up to a few ms after start_at) would hold each answer back by that much (2.3 ms
     # measured); the pacing still keeps the follower from running ahead of the wall clock
     # by more than the lead (a base whose stamps jump ahead is waited for, not raced).
+    gc.collect()  # before the clocks' start, then off for the run (`run_realtime`)
     if start_at is not None:
         time.sleep(max(0.0, start_at - config.hil.follower_pacing_lead_s - time.time()))
     # the kernel's receive time of each sample at this process (udpm:// only), read after
@@ -563,7 +604,6 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     received = {}  # sample time stamp [us] -> kernel receive wall time
     simulator.ResetStatistics()
     wall_start = time.time()
-    gc.collect()
     gc.disable()
     try:
         with realtime_scheduling(h.realtime_priority, lcm_threads(lcm)):
@@ -668,40 +708,42 @@ def _follow_samples(simulator, lcm, newest, trigger, lead_s, duration_s, base_st
         (rows, interrupted): per answered sample [time stamp, nan, seen, base state in,
         answered] (wall times: when the loop saw it, when the base state of its period was
         in, when the simulator had run the estimator, the MPC and the command's
-        publication); whether a KeyboardInterrupt (Ctrl-C) ended the loop, which then
-        returns what it has.
+        publication); whether Ctrl-C or SIGTERM ended the loop (`StopRequest`: checked
+        between samples, so an answer is never cut in half), which then returns what it has.
     """
     context = simulator.get_context()
     done = -math.inf
     rows = []
     wait = LinkWait(lcm, 0.0, 0.0) if link_wait is None else link_wait
+    stop = StopRequest()
     try:
-        while context.get_time() < duration_s:
-            wait.wait()
-            t = newest[trigger]
-            if t > done:
-                seen = time.time()
-                wait_until = seen + base_state_wait_s
-                while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
-                    lcm.HandleSubscriptions(0)
-                ready = time.time()
-                done = t
-                simulator.AdvanceTo(min(t + lead_s, duration_s))
-                rows.append((t, math.nan, seen, ready, time.time()))
-                wait.answered(t, seen)
-                if after_answer is not None:
-                    after_answer()
-                # the period's remaining events (the logger's at the period's start among
-                # them) run now, while the follower waits, not between the next sample and
-                # its answer
-                idle_until = min(t + idle_lead_s, duration_s)
-                if idle_until > context.get_time():
-                    simulator.AdvanceTo(idle_until)
-            elif time.time() - wall_start > duration_s + 1.0:
-                break
-    except KeyboardInterrupt:
+        with stop:
+            while context.get_time() < duration_s and not stop.requested:
+                wait.wait()
+                t = newest[trigger]
+                if t > done:
+                    seen = time.time()
+                    wait_until = seen + base_state_wait_s
+                    while newest["PBDR_BASE_STATE"] < t - 1e-6 and time.time() < wait_until:
+                        lcm.HandleSubscriptions(0)
+                    ready = time.time()
+                    done = t
+                    simulator.AdvanceTo(min(t + lead_s, duration_s))
+                    rows.append((t, math.nan, seen, ready, time.time()))
+                    wait.answered(t, seen)
+                    if after_answer is not None:
+                        after_answer()
+                    # the period's remaining events (the logger's at the period's start among
+                    # them) run now, while the follower waits, not between the next sample and
+                    # its answer
+                    idle_until = min(t + idle_lead_s, duration_s)
+                    if idle_until > context.get_time():
+                        simulator.AdvanceTo(idle_until)
+                elif time.time() - wall_start > duration_s + 1.0:
+                    break
+    except KeyboardInterrupt:  # a second Ctrl-C while stopping, or outside the main thread
         return rows, True
-    return rows, False
+    return rows, stop.requested
 
 
 def _note_receipts(tapped, received: dict) -> None:

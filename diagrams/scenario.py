@@ -203,7 +203,13 @@ class HilConfig:
     realtime_priority: int = 20
     # Drake's LcmInterfaceSystem takes in the messages that arrived only between simulator
     # steps, so the world ticks this often to apply a command within this long of its
-    # arrival (the follower needs no tick: it waits on the link).
+    # arrival: 5000 steps a second at 0.2 ms, each integrating the base. 0: no ticks, the
+    # world waits on the link between its own moments (its samples, their publication) and
+    # takes each command in at its arrival (`diagrams.world_clock`; some 300-700 steps a
+    # second): two to five times the headroom over real time
+    # (`python benchmarks/bench_world_speed.py`), but its samples went out 0.3-1.2 ms later
+    # (its caches cold after each wait; BENCHMARKS.md "Fifth pass"), hence not the default.
+    # The follower needs neither: it waits on the link.
     poll_period_s: float = 0.0002
     # The sample-clocked follower busy-waits on the link (polling it without sleeping) from
     # this long before its next sample can arrive (the smallest arrival delay of recent
@@ -454,14 +460,13 @@ def _validate_hil(hil: HilConfig) -> None:
         raise ScenarioError(f"hil.lcm_url must be an LCM URL such as udpm://239.255.76.67:7667?ttl=0, got {hil.lcm_url!r}")
     for key in ("publish_delay_s", "sample_offset_s", "estimator_offset_s", "controller_offset_s",
                 "base_state_wait_s", "actuation_delay_s", "start_delay_s", "follower_pacing_lead_s",
-                "spin_before_sample_s", "world_spin_before_sample_s"):
+                "spin_before_sample_s", "world_spin_before_sample_s", "poll_period_s"):
         value = getattr(hil, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ScenarioError(f"hil.{key} must be non-negative, got {value!r}")
-    for key in ("poll_period_s", "ready_timeout_s"):
-        value = getattr(hil, key)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ScenarioError(f"hil.{key} must be positive, got {value!r}")
+    value = hil.ready_timeout_s
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ScenarioError(f"hil.ready_timeout_s must be positive, got {value!r}")
     if hil.controller_offset_s < hil.estimator_offset_s:
         raise ScenarioError("hil.controller_offset_s must not be before hil.estimator_offset_s")
     for key in ("world_cpus", "follower_cpus"):

@@ -407,9 +407,25 @@ def _run(args) -> int:
     return 0
 
 
+# The verbs whose Ctrl-C goes through a relay thread (`pbdr.interrupts`): those that solve
+# with OSQP in this process, whose C library would otherwise take the SIGINT. Their waits
+# are short (the relay cannot cut a blocking system call short).
+RELAYED_VERBS = ("follower", "simulate")
+
+
 def main(argv=None) -> int:
     """Entry point of the `pbdr` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] and argv[0] in RELAYED_VERBS:
+        # before any import that starts threads (numpy's), so that they inherit the block
+        from pbdr.interrupts import relayed_interrupts
+
+        with relayed_interrupts():
+            return _main(argv)
+    return _main(argv)
+
+
+def _main(argv) -> int:
     if argv[:1] == ["bench"]:
         # The benchmark has its own options (pbdr bench --help).
         from analysis.bench import main as bench_main

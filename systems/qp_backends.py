@@ -31,6 +31,7 @@ import contextlib
 import ctypes
 import dataclasses
 import os
+import signal
 import sys
 import time
 
@@ -74,6 +75,15 @@ OSQP_EPS_LADDER = (1e-3, 1e-4, 1e-5)
 # this turns away only wrong active sets, whose small violations would otherwise carry into
 # the next period's rate bounds (an interval of u_k empty by 1e-8 after riding v_max).
 POLISH_PRIMAL_TOLERANCE = 1e-9
+# The `osqp` package's C library takes SIGINT while it solves (its interrupt listener: the
+# process's handler is replaced for the solve) and ends the solve with this status
+# (OSQP_SIGINT, `osqp.SolverStatus`); measured: 88 of 100 SIGINTs sent to a loop of solves
+# were taken so, and Python's own handler saw 2. The backend solves on (the answer is
+# still due) and raises the signal again once done, so Ctrl-C reaches the process as if
+# OSQP had not been there (`PersistentOsqpBackend`).
+OSQP_SIGINT = 10
+# How often one solve is taken up again after a SIGINT before it is reported failed.
+OSQP_SIGINT_RETRIES = 3
 
 # Clarabel's tolerances in the controller (gap and feasibility).
 CLARABEL_TOLERANCE = 1e-9
@@ -385,12 +395,20 @@ class PersistentOsqpBackend(QpBackend):
 
     def _solve(self, q, lo, up):
         ext = self._ext
+        interrupted = False
         if ext is None:  # pragma: no cover - other osqp versions: the public API
             self._solver.update(q=q, l=lo, u=up)
             if self._x is not None and self.warm_start == "shifted":
                 self._solver.warm_start(x=self._x[self._x_shift], y=self._y[self._y_shift])
             with quiet_c_stdout():
                 result = self._solver.solve(raise_error=False)
+                for _ in range(OSQP_SIGINT_RETRIES):
+                    if result.info.status_val != OSQP_SIGINT:
+                        break
+                    result = self._solver.solve(raise_error=False)
+                    interrupted = True
+            if interrupted:
+                signal.raise_signal(signal.SIGINT)
             ok = result.info.status_val == 1
             self._x, self._y = (result.x, result.y) if ok else (None, None)
             return np.asarray(result.x, float), ok, int(result.info.iter)
@@ -404,19 +422,18 @@ class PersistentOsqpBackend(QpBackend):
         eps = self._eps
         iterations = 0
         saved = _mute_c_stdout()
+        interrupted = False
         try:
             if not stages:
-                ext.solve()
-                info = ext.info
-                iterations = int(info.iter)
+                info, iterations, interrupted = _solve_through_sigint(ext)
             else:
                 last = len(stages) - 1
                 for i, stage in enumerate(stages):
                     if i:
                         ext.update_settings(stage)
-                    ext.solve()
-                    info = ext.info
-                    iterations += int(info.iter)
+                    info, stage_iterations, stage_interrupted = _solve_through_sigint(ext)
+                    iterations += stage_iterations
+                    interrupted = interrupted or stage_interrupted
                     # OSQP calls a polish successful when it lowers the residuals, which a
                     # wrong active set can do at a loose eps: accept it only within the
                     # final eps; else go on from this iterate at the next eps.
@@ -428,6 +445,8 @@ class PersistentOsqpBackend(QpBackend):
                     ext.update_settings(stages[0])
         finally:
             _unmute_c_stdout(saved)
+            if interrupted:  # the Ctrl-C OSQP took, handed on to the process's handler
+                signal.raise_signal(signal.SIGINT)
         ok = info.status_val == 1  # OSQP_SOLVED (at the eps of the stage that ended it)
         x = ext.solution.x
         if ok:
@@ -435,6 +454,27 @@ class PersistentOsqpBackend(QpBackend):
         else:
             self.reset()
         return x, ok, iterations
+
+
+def _solve_through_sigint(ext):
+    """`ext.solve()`, taken up again (from its iterate: OSQP warm-starts from its last
+    solution) while a SIGINT ended it (OSQP_SIGINT), at most OSQP_SIGINT_RETRIES times.
+
+    Returns:
+        (info, iterations over the attempts, whether a SIGINT was taken).
+    """
+    ext.solve()
+    info = ext.info
+    iterations = int(info.iter)
+    interrupted = False
+    for _ in range(OSQP_SIGINT_RETRIES):
+        if info.status_val != OSQP_SIGINT:
+            break
+        interrupted = True
+        ext.solve()
+        info = ext.info
+        iterations += int(info.iter)
+    return info, iterations, interrupted
 
 
 # DAQP's settings in the controller: primal feasibility 1e-9 (its default 1e-6 would let a

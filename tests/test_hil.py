@@ -111,9 +111,11 @@ def test_latency_and_missed_periods_from_arrivals():
 
 
 @pytest.mark.slow
-def test_killing_the_follower_brings_the_base_to_rest_within_its_bounds(tmp_path):
+@pytest.mark.parametrize("poll", ["0.0002", "0"])  # ticking; waiting on the link (diagrams/world_clock.py)
+def test_killing_the_follower_brings_the_base_to_rest_within_its_bounds(tmp_path, poll):
     out = tmp_path / "hil"
-    proc = pbdr_hil(out, "sim-velocity", 5, "--kill-follower-at", "3", "--no-figures")
+    proc = pbdr_hil(out, "sim-velocity", 5, "--kill-follower-at", "3", "--no-figures",
+                    "--set", f"hil.poll_period_s={poll}")
     assert proc.returncode == 0, proc.stderr
     log = np.load(out / "log.npz")
     metrics = json.loads((out / "metrics.json").read_text())
@@ -134,9 +136,11 @@ def test_killing_the_follower_brings_the_base_to_rest_within_its_bounds(tmp_path
 
 
 @pytest.mark.slow
-def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path):
+@pytest.mark.parametrize("poll", ["0.0002", "0"])  # ticking; waiting on the link (diagrams/world_clock.py)
+def test_a_run_over_lcm_follows_and_keeps_every_bound(tmp_path, poll):
     out = tmp_path / "hil"
-    proc = pbdr_hil(out, "sim-velocity", 6, "--no-figures", "--set", "controller.weight_decay=1")
+    proc = pbdr_hil(out, "sim-velocity", 6, "--no-figures", "--set", "controller.weight_decay=1",
+                    "--set", f"hil.poll_period_s={poll}")
     assert proc.returncode == 0, proc.stderr
     # the summary says whose the latency is: the world's lateness and the follower's answer
     parts = proc.stdout.splitlines()[1]
@@ -514,9 +518,10 @@ def test_pbdr_hil_ends_with_one_line_when_the_follower_is_not_ready_in_time(tmp_
 @pytest.mark.slow
 def test_the_follower_alone_answers_a_world_and_keeps_its_log_when_stopped_with_ctrl_c(tmp_path):
     """`pbdr follower` as a lab runs it beside a real base (here the simulated world, in this
-    process): once ready it says what it waits for, answers, and on Ctrl-C writes its log and
-    says what it did (exit 130)."""
+    process): once ready it says what it waits for, answers, and on Ctrl-C while it follows
+    (2.5 s into a 3 s run) writes its log and says what it did (exit 130)."""
     import signal
+    import threading
 
     from diagrams.hil import run_realtime
 
@@ -530,8 +535,10 @@ def test_the_follower_alone_answers_a_world_and_keeps_its_log_when_stopped_with_
         config = load_scenario("sim-velocity")
         lcm = lcm_interface(url)
         world = build_world(config, lcm)
+        ctrl_c = threading.Timer(2.5, follower.send_signal, args=(signal.SIGINT,))
+        ctrl_c.start()
         run_realtime(world, 3.0, seed=0)
-        follower.send_signal(signal.SIGINT)
+        ctrl_c.join()
         out, err = follower.communicate(timeout=60)
     finally:
         if follower.poll() is None:
@@ -540,7 +547,7 @@ def test_the_follower_alone_answers_a_world_and_keeps_its_log_when_stopped_with_
     assert "Traceback" not in err
     assert out.startswith("pbdr follower: interrupted; answered ") and f"log written to {log_file}" in out
     answered = int(out.split("answered ")[1].split()[0])
-    assert answered >= 285  # 3 s of samples at 100 Hz: the world started once the follower was ready
+    assert answered >= 200  # 2.5 s of samples at 100 Hz until Ctrl-C: the world started once the follower was ready
     with np.load(log_file) as log:
         assert "interrupted" not in log.files
         timing = log["follower_timing"]

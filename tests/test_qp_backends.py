@@ -163,3 +163,35 @@ def test_unconstrained_check_decides_by_the_exact_rows_at_the_bound():
     assert result.iterations == 0 and inner.calls == 0 and result.slack[4] == 0.0
     up[4] = rows[4] - 1e-12
     assert backend.solve(h, lo, up).iterations == 7 and inner.calls == 1
+
+
+def test_a_sigint_during_an_osqp_solve_reaches_the_process_and_the_solve_still_ends_solved():
+    """The `osqp` package's C library takes SIGINT while it solves and ends the solve
+    interrupted: a follower then missed its Ctrl-C and failed that period's solve. Signals
+    sent from another process at random moments of a loop of long solves must each reach
+    Python's handler, and every solve end solved."""
+    import os
+    import signal
+    import subprocess
+
+    prog, _, _ = box_program(n=240)  # dense: a solve takes milliseconds, the signals land in them
+    backend = PersistentOsqpBackend.from_program(prog, N, eps_ladder=None)
+    h = np.linspace(-50.0, 50.0, 240)
+    lo, up = np.full(480, -1.0), np.full(480, 1.0)
+    seen = []
+    previous = signal.signal(signal.SIGINT, lambda *args: seen.append(1))
+    count = 20
+    try:
+        sender = subprocess.Popen(["bash", "-c", f"for i in $(seq {count}); do sleep 0.02; kill -INT {os.getpid()}; done"])
+        results = []
+        while sender.poll() is None:
+            backend.reset()  # cold: every solve the same long one
+            results.append(backend.solve(h, lo, up))
+        for _ in range(5):  # a signal of the last moment
+            results.append(backend.solve(h, lo, up))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert all(r.solved for r in results)
+    # each signal 20 ms after the last reaches the handler (two only merge if this process
+    # sleeps through both); without handing them on, about 1 in 10 did
+    assert len(seen) >= 0.8 * count
