@@ -2,8 +2,9 @@
 
 The `osqp` package's C library replaces the process's SIGINT handler while it solves, and a
 SIGINT that lands then is its own: it ends the solve, or (after the solve's last check for
-it, in the polish) is dropped. `pbdr follower` given one SIGINT while it followed went on
-waiting for samples in 8 of about 300 tries (2026-12-17), and never wrote its log.
+it, in the polish) is dropped. `pbdr follower` given one SIGINT at a random moment of a
+3 s run went on waiting for samples in 11 of 384 tries (2026-12-17), and never wrote its
+log; with the relay in none of 120.
 `systems.qp_backends` hands on the SIGINTs OSQP reports; the ones it drops only a process
 can keep from it: `relayed_interrupts()` blocks SIGINT in the calling thread, so every
 thread started inside inherits the block (numpy's and LCM's among them, when they start
