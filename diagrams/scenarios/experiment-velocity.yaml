@@ -94,8 +94,9 @@ sim:
   simulator: {integration_scheme: runge_kutta3, max_step_size: 0.01, use_error_control: true, accuracy: 0.0001}
 hil:
   # The LRF world casts 4 x 682 beams a scan and integrates the lagged base with RK3: ticking
-  # every 0.2 ms (the default, made for 10 ms periods) it ran at 1.08x real time, so a hiccup
-  # left its scans 70-220 ms late for the rest of a `pbdr hil` run (4 of 6 runs); every 1 ms
-  # it runs at 2.0x (`python benchmarks/bench_world_speed.py`, BENCHMARKS.md "Fourth pass")
-  # and takes a command in within 1 ms of its arrival, 4% of the 28 ms period.
+  # every 0.2 ms (the default, made for 10 ms periods) it ran at 1.1x real time while its
+  # watchdog braked (before the first command) and 1.3x followed, so a hiccup left its scans
+  # 70-220 ms late for the rest of a `pbdr hil` run (4 of 6 runs); every 1 ms it runs at 3.3-
+  # 3.8x followed (`python benchmarks/bench_world_speed.py`, BENCHMARKS.md "Fourth pass",
+  # "Fifth pass") and takes a command in within 1 ms of its arrival, 4% of the 28 ms period.
   poll_period_s: 0.001
