@@ -440,9 +440,6 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
 
     simulator.set_monitor(on_step)
     simulator.Initialize()
-    # No garbage-collection pauses (a few ms each) inside a real-time run: collected before
-    # its start (a collection after it would start the world that far behind), then off.
-    gc.collect()
     if start_at is not None:
         time.sleep(max(0.0, start_at - time.time()))
     # The real-time pacing counts from here (Initialize's own duration varies by side):
@@ -450,6 +447,8 @@ def run_realtime(side: LcmSide, duration_s: float, *, start_at: Optional[float] 
     simulator.ResetStatistics()
     wall_start = time.time()
     paced_from[0] = wall_start
+    # No garbage-collection pauses (a few ms each) inside a real-time run; collected after.
+    gc.collect()
     gc.disable()
     try:
         with realtime_scheduling(priority, helper_threads):
@@ -595,7 +594,6 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     # wakes up to a few ms after start_at) would hold each answer back by that much (2.3 ms
     # measured); the pacing still keeps the follower from running ahead of the wall clock
     # by more than the lead (a base whose stamps jump ahead is waited for, not raced).
-    gc.collect()  # before the clocks' start, then off for the run (`run_realtime`)
     if start_at is not None:
         time.sleep(max(0.0, start_at - config.hil.follower_pacing_lead_s - time.time()))
     # the kernel's receive time of each sample at this process (udpm:// only), read after
@@ -604,6 +602,7 @@ def run_sample_clocked(side: LcmSide, lcm: DrakeLcm, config: ScenarioConfig, dur
     received = {}  # sample time stamp [us] -> kernel receive wall time
     simulator.ResetStatistics()
     wall_start = time.time()
+    gc.collect()
     gc.disable()
     try:
         with realtime_scheduling(h.realtime_priority, lcm_threads(lcm)):
