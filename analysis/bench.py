@@ -99,13 +99,16 @@ def machine_lines(info=None):
 # Recorded inputs.
 
 def scenario_for(kind: str, N: int, solver: str = "osqp_persistent", duration_s: float = 10.0,
-                 base: str | None = None, seed: int = 0):
+                 base: str | None = None, seed: int = 0, profile: str = "paper"):
+    """The benchmarked closed loop. The profile defaults to the paper's (not the scenarios'
+    robust default): BENCHMARKS.md measures the solvers on the paper's QP, whose bounds are
+    active on most steps, the hard case for an active-set or ADMM solver."""
     from diagrams.scenario import load_scenario
 
     name = base or ("sim-velocity" if kind == "velocity" else "sim-acceleration")
     return load_scenario(name, [f"controller.kind={kind}", f"controller.N={N}",
                                 f"controller.solver={solver}", f"sim.duration_s={duration_s}",
-                                f"sim.seed={seed}"])
+                                f"sim.seed={seed}", f"controller.profile={profile}"])
 
 
 def mpc_params(config, **changes):

@@ -9,7 +9,9 @@ orientation error, share of commands at a bound, and command smoothness. The row
 - velocity_held / acceleration_held: the MPC fed the current target held over the horizon;
 - velocity / acceleration: the MPC fed the predictor's horizon (the paper);
 - acceleration + accel cost: Sect. VII's proposed squared-acceleration cost (weight 1e-6
-  on sum ||a||^2, against the tracking cost's W~ of order 20 dt^4).
+  on sum ||a||^2, against the tracking cost's W~ of order 20 dt^4);
+- the MPC rows above run the paper's profile (`controller.profile=paper`: the paper's claim);
+  the last two rows are the same predicting MPCs with the scenarios' default, `robust`.
 """
 
 import argparse
@@ -21,13 +23,16 @@ import numpy as np
 from diagrams.scenario import load_scenario
 from analysis.runs import simulate
 
+PAPER = "controller.profile=paper"
 ROWS = (
     ("reactive", "reactive", []),
-    ("MPC velocity, held target", "velocity_held", []),
-    ("MPC velocity, prediction", "velocity", []),
-    ("MPC acceleration, held target", "acceleration_held", []),
-    ("MPC acceleration, prediction", "acceleration", []),
-    ("MPC acceleration, prediction + accel cost", "acceleration", ["controller.accel_cost=1e-6"]),
+    ("MPC velocity, held target", "velocity_held", [PAPER]),
+    ("MPC velocity, prediction", "velocity", [PAPER]),
+    ("MPC acceleration, held target", "acceleration_held", [PAPER]),
+    ("MPC acceleration, prediction", "acceleration", [PAPER]),
+    ("MPC acceleration, prediction + accel cost", "acceleration", [PAPER, "controller.accel_cost=1e-6"]),
+    ("MPC velocity, prediction, robust profile", "velocity", ["controller.profile=robust"]),
+    ("MPC acceleration, prediction, robust profile", "acceleration", ["controller.profile=robust"]),
 )
 
 

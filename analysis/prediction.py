@@ -28,7 +28,7 @@ import numpy as np
 from systems import lipm
 from systems.lipm import TH, THD, XD, YD, X, Y
 from systems.paper_tables import TABLE_I_PROCESS_STD, TABLE_I_UNITS, TABLE_II_PREDICTION_RMSE
-from systems.recorded_phases import ankle_contact, median3, phases_from_contacts
+from systems.recorded_phases import median3, no_foot_planted_share, recorded_phases
 from systems.sampling import interp_columns
 
 # Seconds of the scenario leader's motion that `pbdr predict` scores unless --duration is given.
@@ -222,27 +222,36 @@ def zero_phase_lowpass(x, dt, cutoff_hz):
     return filtfilt(b, a, x, axis=0)
 
 
-def motion_from_trajectory(traj, contact_height_m=0.03, contact_speed_mps=0.35,
-                           smoothing_s=0.05, min_phase_s=0.03, contact_rule="ankle", toes=None) -> Motion:
+# Truth contact rules of a recorded trajectory (`motion_from_trajectory`, `run_predict`):
+# "feet" (the default): a foot is planted when its ankle, or its toe or heel where the
+# trajectory has them, is on the floor and slow (`systems.recorded_phases`, the recorded
+# world's rule); "ankle": the ankle alone (SOURCES.md's rule), the trajectory's toes and heels
+# left out.
+CONTACT_RULES = ("feet", "ankle")
+
+
+def trajectory_foot_points(traj, contact_rule: str = "feet") -> dict:
+    """The toes and heels the contact rule uses: {name: (K, 3)} of the trajectory's own
+    (`diagrams.recorded.foot_points`), none with the "ankle" rule."""
+    from diagrams.recorded import foot_points
+
+    if contact_rule not in CONTACT_RULES:
+        raise ValueError(f"unknown contact rule {contact_rule!r}; known: {', '.join(CONTACT_RULES)}")
+    return foot_points(traj) if contact_rule == "feet" else {}
+
+
+def motion_from_trajectory(traj, contact_rule: str = "feet", **contact_options) -> Motion:
     """A recorded trajectory with its truth phases from the feet (`systems.recorded_phases`).
 
-    `contact_rule` (with `toes`, the (ltoe, rtoe) (K, 3) end sites of an `_ext` file):
-    "ankle" (SOURCES.md's rule, `systems.recorded_phases.ankle_contact`), "ankle_or_toe" or
-    "height" (`analysis.real_data.contact_masks`). Non-causal: the truth labelling of the
-    analysis, never used by the estimator.
+    `contact_rule`: one of `CONTACT_RULES` ("feet": the ankles with the trajectory's toes and
+    heels where it has them; "ankle": the ankles alone); `contact_options`: the thresholds of
+    `systems.recorded_phases.recorded_phases`. Non-causal: the truth labelling of the analysis,
+    never used by the estimator.
     """
     t = np.asarray(traj.t, dtype=float)
     feet = [np.asarray(traj.lfoot, dtype=float), np.asarray(traj.rfoot, dtype=float)]
-    if contact_rule == "ankle":
-        contact = [ankle_contact(t, f, contact_height_m, contact_speed_mps, smoothing_s) for f in feet]
-    else:
-        from analysis.real_data import contact_masks
-
-        med = [np.column_stack([median3(f[:, :2]), f[:, 2]]) for f in feet]
-        tmed = None if toes is None else [np.column_stack([median3(np.asarray(x)[:, :2]), np.asarray(x)[:, 2]])
-                                          for x in toes]
-        contact = contact_masks(t, med, tmed, contact_rule, contact_height_m, contact_speed_mps, smoothing_s)
-    support, ds = phases_from_contacts(t, contact[0], contact[1], min_phase_s)
+    support, ds = recorded_phases(t, feet[0], feet[1], **trajectory_foot_points(traj, contact_rule),
+                                  **contact_options)
     waist = np.column_stack([traj.pelvis[:, 0], traj.pelvis[:, 1], traj.pelvis_yaw])
     return Motion(t=t, waist_pose=waist, left_foot=feet[0], right_foot=feet[1], support=support,
                   double_support=ds, source=getattr(traj, "source", ""))
@@ -632,7 +641,7 @@ def predict_motion(config, motion, horizons, sensor_noise=True, predictor=None):
 
 def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(0.1, 0.2, 0.3), seed=0,
                 out_dir=".", sensor_noise: bool = True, quiet: bool = False, repair_glitches: bool = True,
-                contact_rule: str = "ankle", upper_bound: bool = True):
+                contact_rule: str = "feet", upper_bound: bool = True):
     """What `pbdr predict` runs. Writes `prediction.json` and `prediction.png` in out_dir.
 
     Args:
@@ -647,8 +656,9 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
         sensor_noise: add the sensor config's noise to the measurements.
         repair_glitches: (trajectories) replace the recording's spike frames by interpolation,
             in the truth and the measurements (`analysis.real_data.clean_trajectory`).
-        contact_rule: (trajectories) truth contact labelling, "ankle" (SOURCES.md's rule),
-            "ankle_or_toe" or "height" (these two need the `_ext` file's toes beside the CSV).
+        contact_rule: (trajectories) truth contact labelling, one of `CONTACT_RULES`: "feet"
+            (ankles, toes and heels; the toes and heels the trajectory lacks come from its
+            `_ext` file where there is one, `diagrams.recorded.with_ext_points`) or "ankle".
         upper_bound: (trajectories) also report model (4) from truth states and truth phases
             (`analysis.real_data.truth_state_prediction`), as `truth_state_upper_bound`.
 
@@ -680,24 +690,27 @@ def run_predict(*, config=None, trajectory_csv=None, trajectory=None, horizons=(
     upper = None
     if trajectory is not None:
         from analysis import real_data
+        from diagrams.recorded import ext_path_for, foot_points, with_ext_points
 
         source = str(getattr(trajectory, "source", trajectory_csv))
         opts = trajectory_options or {}
         opts.update(repair_glitches=bool(repair_glitches), contact_rule=contact_rule)
+        own = set(foot_points(trajectory))
+        if contact_rule == "feet":
+            trajectory = with_ext_points(trajectory)
         if repair_glitches:
             trajectory, opts["repaired_samples"] = real_data.clean_trajectory(trajectory)
-        ext = real_data.ext_path_for(source) if source else None
-        toes = real_data.read_toes(ext, trajectory.t) if ext is not None else None
-        if contact_rule != "ankle" and toes is None:
-            raise ValueError(f"contact rule {contact_rule!r} needs the toes of an _ext file beside {source}")
-        opts["toes"] = str(ext) if ext is not None else None
-        motion = motion_from_trajectory(trajectory, contact_rule=contact_rule, toes=toes)
+        points = trajectory_foot_points(trajectory, contact_rule)
+        opts["foot_points"] = {p: "trajectory" if p in own else str(ext_path_for(source)) for p in points}
+        motion = motion_from_trajectory(trajectory, contact_rule)
+        opts["no_foot_planted_share"] = no_foot_planted_share(motion.t, motion.left_foot, motion.right_foot,
+                                                              **points)
         if repair_glitches:
             motion.valid = real_data.artefact_mask(trajectory, step_times=opts["repaired_samples"]["pelvis_step_times_s"])
             opts["unscored_samples"] = int((~motion.valid).sum())
         noise_id = process_noise_from_trajectory(motion, params, config.controller.dt)
         if upper_bound:
-            upper = {mode: real_data.truth_state_prediction(motion, horizons, params, toes, "ankle", mode)
+            upper = {mode: real_data.truth_state_prediction(motion, horizons, params, cop="ankle", phase_mode=mode)
                      for mode in ("paper", "oracle")}
             upper = {mode: {str(T): v for T, v in r.items()} for mode, r in upper.items()}
         trajectory_options = opts

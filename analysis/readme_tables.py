@@ -23,10 +23,12 @@ import numpy as np
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
-# (scenario, seed) rows of the simulation table (20 s runs).
-SIMULATION_ROWS = (("sim-velocity", 0), ("sim-velocity", 11), ("sim-acceleration", 0))
+# (scenario, profile, seed) rows of the simulation table (20 s runs): the scenarios' default
+# profile (robust) and the paper's, side by side.
+SIMULATION_ROWS = (("sim-velocity", "robust", 0), ("sim-velocity", "robust", 11), ("sim-acceleration", "robust", 0),
+                   ("sim-velocity", "paper", 0), ("sim-velocity", "paper", 11), ("sim-acceleration", "paper", 0))
 SIMULATION_HEADER = (
-    "| scenario, seed (20 s) | first < 1 cm | < 1 cm for good | RMS after 2 s | max after 2 s | share >= 1 cm "
+    "| scenario, profile, seed (20 s) | first < 1 cm | < 1 cm for good | RMS after 2 s | max after 2 s | share >= 1 cm "
     "after 2 s | mean pos. error | mean ang. error | bound violations | MPC failures |\n"
     "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
 
@@ -35,44 +37,51 @@ def _seconds(value) -> str:
     return "never" if value is None else f"{value:.2f} s"
 
 
-def simulation_row(scenario: str, seed: int, duration_s: float = 20.0) -> str:
-    """One row of the simulation table: `pbdr simulate --scenario S --seed K`'s metrics
-    (times since the control start)."""
+def simulation_row(scenario: str, profile: str, seed: int, duration_s: float = 20.0) -> str:
+    """One row of the simulation table: `pbdr simulate --scenario S --seed K --set
+    controller.profile=P`'s metrics (times since the control start)."""
     from analysis.runs import simulate
     from diagrams.scenario import load_scenario
 
-    _, m, _ = simulate(scenario=load_scenario(scenario, [f"sim.seed={seed}", f"sim.duration_s={duration_s}"]))
-    return (f"| {scenario}, {seed} | {_seconds(m['first_below_1cm_s'])} | {_seconds(m['time_to_1cm_s'])} | "
+    _, m, _ = simulate(scenario=load_scenario(scenario, [f"sim.seed={seed}", f"sim.duration_s={duration_s}",
+                                                         f"controller.profile={profile}"]))
+    return (f"| {scenario}, {profile}, {seed} | {_seconds(m['first_below_1cm_s'])} | {_seconds(m['time_to_1cm_s'])} | "
             f"{1000 * m['pos_err_rms_after_2s_m']:.2f} mm | {1000 * m['pos_err_max_after_2s_m']:.2f} mm | "
             f"{100 * m['share_above_1cm_after_2s']:.2f}% | {1000 * m['pos_err_mean_m']:.2f} mm | "
             f"{m['ang_err_mean_deg']:.2f}° | {m['bound_violations']} | {m['mpc_failures']} |")
 
 
 def simulation_table() -> str:
-    return SIMULATION_HEADER + "\n" + "\n".join(simulation_row(s, k) for s, k in SIMULATION_ROWS)
+    return SIMULATION_HEADER + "\n" + "\n".join(simulation_row(s, p, k) for s, p, k in SIMULATION_ROWS)
 
 
 # Seeds of the summary under the simulation table: 0-9 and 11 (sim-velocity, 20 s).
 SEED_SUMMARY_SEEDS = tuple(range(10)) + (11,)
 
 
-def simulation_seeds_table(seeds=SEED_SUMMARY_SEEDS, scenario: str = "sim-velocity", duration_s: float = 20.0) -> str:
-    """One row over many seeds of `pbdr simulate --scenario S --seed K`: the mean of the
-    per-seed mean errors, their range, the range of the largest error after 2 s, the totals
-    of bound violations and MPC failures."""
+def simulation_seeds_row(seeds=SEED_SUMMARY_SEEDS, scenario: str = "sim-velocity", profile: str = "robust",
+                         duration_s: float = 20.0) -> str:
+    """One row over many seeds of `pbdr simulate --scenario S --seed K --set
+    controller.profile=P`: the mean of the per-seed mean errors, their range, the range of the
+    largest error after 2 s, the totals of bound violations and MPC failures."""
     from analysis.runs import simulate
     from diagrams.scenario import load_scenario
 
-    runs = [simulate(scenario=load_scenario(scenario, [f"sim.seed={k}", f"sim.duration_s={duration_s}"]))[1]
+    runs = [simulate(scenario=load_scenario(scenario, [f"sim.seed={k}", f"sim.duration_s={duration_s}",
+                                                       f"controller.profile={profile}"]))[1]
             for k in seeds]
     mean = [1000 * m["pos_err_mean_m"] for m in runs]
     late = [1000 * m["pos_err_max_after_2s_m"] for m in runs]
     names = f"{seeds[0]}-{seeds[-2]} and {seeds[-1]}" if len(seeds) > 2 else ", ".join(map(str, seeds))
-    return ("| scenario, seeds (20 s) | mean of the mean errors | mean error per seed | max after 2 s per seed | "
-            "bound violations | MPC failures |\n| --- | ---: | ---: | ---: | ---: | ---: |\n"
-            f"| {scenario}, {names} | {np.mean(mean):.2f} mm | {min(mean):.2f}-{max(mean):.2f} mm | "
+    return (f"| {scenario}, {profile}, {names} | {np.mean(mean):.2f} mm | {min(mean):.2f}-{max(mean):.2f} mm | "
             f"{min(late):.2f}-{max(late):.2f} mm | {sum(m['bound_violations'] for m in runs)} | "
             f"{sum(m['mpc_failures'] for m in runs)} |")
+
+
+def simulation_seeds_table(seeds=SEED_SUMMARY_SEEDS) -> str:
+    return ("| scenario, profile, seeds (20 s) | mean of the mean errors | mean error per seed | max after 2 s per "
+            "seed | bound violations | MPC failures |\n| --- | ---: | ---: | ---: | ---: | ---: |\n"
+            + "\n".join(simulation_seeds_row(seeds, "sim-velocity", profile) for profile in ("robust", "paper")))
 
 def channels_table() -> str:
     from analysis.hil_table import channel_table
@@ -192,13 +201,14 @@ def mocap_prediction_table() -> str:
     return MOCAP_HEADER + "\n" + "\n".join(rows)
 
 
-def salsa_table(rows=None) -> str:
-    """`python -m analysis.salsa_table --set controller.profile=paper` (all its rows, or the
-    first `rows`)."""
-    from analysis.salsa_table import SCENARIOS, TAKES, markdown, run_take
+def real_table(takes=None) -> str:
+    """`python -m analysis.real_table` (every take of the corpus, or those named)."""
+    import os
 
-    pairs = [(take, scenario) for take in TAKES for scenario in SCENARIOS][:rows]
-    return markdown([run_take(SALSA, take, scenario, ["controller.profile=paper"]) for take, scenario in pairs])
+    from analysis.real_table import markdown, run
+    from analysis.salsa_corpus import TAKES
+
+    return markdown(run(takes=list(takes or TAKES), jobs=os.cpu_count() or 1))
 
 
 ROBUSTNESS_SWEEP = Path(__file__).resolve().parents[1] / "diagrams" / "sweeps" / "sim-velocity-robustness.yaml"
@@ -237,6 +247,7 @@ def robustness_table() -> str:
 # The hold's rows: the paper's follower, the force-aware follower (cost) and its cost on the
 # estimator's targets alone (cost_predicted), seeds 0-9, 20 s.
 HOLD_FORCES = ("none", "cost_predicted", "cost")
+HOLD_PROFILE = "controller.profile=paper"
 HOLD_SEEDS = tuple(range(10))
 HOLD_HEADER = ("| scenario, controller.force (seeds 0-9, 20 s) | force RMS [N] | force max [N] | torque RMS "
                "[N m] | pos. error RMS [mm] | leader's deviation RMS / max [mm] | force RMS / the paper's "
@@ -249,7 +260,8 @@ def hold_rows(scenario: str = "sim-hold", forces=HOLD_FORCES, seeds=HOLD_SEEDS) 
     the seeds, and per seed the force RMS over the paper's follower's (`none`, run too)."""
     from analysis.hold_study import study
 
-    runs = study(scenario, list(seeds), list(dict.fromkeys(("none",) + tuple(forces))))
+    # the paper's profile: the follower docs/HOLD.md measured the hold with
+    runs = study(scenario, list(seeds), list(dict.fromkeys(("none",) + tuple(forces))), overrides=[HOLD_PROFILE])
     paper = [m["hold_force_rms_n"] for m in runs["none"]]
     rows = []
     for force in forces:
@@ -272,7 +284,7 @@ def hold_table() -> str:
 # name -> (the command a reader reruns, the function that makes the table)
 TABLES: Dict[str, Tuple[str, Callable[[], str]]] = {
     "scenarios": ("pbdr scenarios", scenarios_table),
-    "simulation": ("python -m analysis.readme_tables simulation", simulation_table),
+    "simulation": ("python -m analysis.readme_tables simulation", simulation_table),  # both profiles
     "simulation-seeds": ("python -m analysis.readme_tables simulation-seeds", simulation_seeds_table),
     "controllers": ("python -m analysis.compare_controllers --seeds 0 11 --duration 20", controllers_table),
     "experiments": ("python -m analysis.experiment_table --seeds 0 5 --duration 30", experiments_table),
@@ -283,10 +295,10 @@ TABLES: Dict[str, Tuple[str, Callable[[], str]]] = {
     "prediction": ("pbdr predict --scenario sim-velocity --seed S (S = 0, 7)", prediction_table),
     "prediction-mocap": ("pbdr predict --trajectory ../shared/data/cmu_salsa/salsa_leader_cmu60_TAKE_100hz.csv "
                          "(TAKE = 04, 14, 15)", mocap_prediction_table),
-    "salsa": ("python -m analysis.salsa_table --set controller.profile=paper", salsa_table),
+    "real": ("python -m analysis.real_table", real_table),
     "robustness": ("pbdr sweep --sweep diagrams/sweeps/sim-velocity-robustness.yaml", robustness_table),
-    "hold": ("python -m analysis.hold_study --scenario S --seeds 0-9 --force none cost (S = sim-hold, "
-             "sim-hold-acceleration)", hold_table),
+    "hold": ("python -m analysis.hold_study --scenario S --seeds 0-9 --force none cost --set controller.profile=paper "
+             "(S = sim-hold, sim-hold-acceleration)", hold_table),
 }
 
 # A block: its opening line, the table (possibly empty), the closing line; never across blocks.

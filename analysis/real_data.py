@@ -6,9 +6,9 @@ Helpers for the recorded-trajectory path of `analysis.prediction`:
 - `repair_glitches` / `clean_trajectory`: single- and few-frame spikes of the source (Euler
   flips of the root, SOURCES.md "Glitches") replaced by linear interpolation. Applied to the
   truth and the measurements alike: a glitch is a recording artefact, not motion.
-- `ext_path_for` / `read_toes`: the toe end sites of the `_ext` files on the grid of a
-  trajectory (the `_ext` files are 120 Hz; the 100 Hz files interpolate them linearly).
-- `contact_masks`: contact of each foot from the recorded heights (ankle and toe) and speeds.
+- `load_take`: a take's 100 Hz file as a truth Motion, the toes of its `_ext` file (120 Hz,
+  interpolated: `diagrams.recorded.with_ext_points`) in its contact rule
+  (`systems.recorded_phases`: ankle, toe or heel on the floor and slow).
 
 Analyses (each measures one hypothesis on truth data, non-causal, offline):
 
@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from diagrams.trajectory_csv import OPTIONAL_POINTS
 from systems import lipm
 from systems.paper_tables import TABLE_I_PROCESS_STD
 from systems.sampling import interp_columns
@@ -74,27 +75,6 @@ REAL_DATA_OVERRIDES = (
 def take_path(data_dir, take: str, kind: str = "100hz") -> Path:
     """`salsa_leader_cmu60_<take>_<kind>.csv` in data_dir."""
     return Path(data_dir) / f"salsa_leader_cmu60_{take}_{kind}.csv"
-
-
-def ext_path_for(csv_path) -> Path | None:
-    """The `_ext` file next to a CMU salsa CSV (`..._100hz.csv` or `....csv`), None if absent."""
-    p = Path(csv_path)
-    stem = p.stem[:-len("_100hz")] if p.stem.endswith("_100hz") else p.stem
-    if stem.endswith("_ext"):
-        return p
-    q = p.with_name(stem + "_ext.csv")
-    return q if q.is_file() else None
-
-
-def read_toes(ext_csv, t):
-    """(ltoe (K,3), rtoe (K,3)) of an `_ext` file, linearly interpolated at the times t."""
-    d = np.genfromtxt(ext_csv, delimiter=",", names=True)
-    t = np.asarray(t, dtype=float)
-
-    def col(name):
-        return np.interp(t, d["t"], d[name])
-
-    return tuple(np.column_stack([col(f"{s}toe_{c}") for c in "xyz"]) for s in ("l", "r"))
 
 
 # ---------------------------------------------------------------------------------------
@@ -160,7 +140,8 @@ def _step_frames(t, pelvis, threshold_m=None):
 
 def clean_trajectory(traj, pelvis_m=GLITCH_PELVIS_M, yaw_deg=GLITCH_YAW_DEG, foot_m=GLITCH_FOOT_M,
                      step_blend_s=0.05):
-    """A RecordedTrajectory with its glitch frames repaired (`repair_glitches` per body point).
+    """A RecordedTrajectory with its glitch frames repaired (`repair_glitches` per body point:
+    the pelvis, the ankles, and the toes and heels where it has them).
 
     Returns:
         (the repaired trajectory, dict of replaced-sample counts per signal).
@@ -185,56 +166,14 @@ def clean_trajectory(traj, pelvis_m=GLITCH_PELVIS_M, yaw_deg=GLITCH_YAW_DEG, foo
         keep = ~blend
         pelvis = interp_columns(t, t[keep], pelvis[keep])
         yaw = np.interp(t, t[keep], yaw[keep])
-    lf, bl = repair_glitches(t, traj.lfoot, foot_m)
-    rf, br = repair_glitches(t, traj.rfoot, foot_m)
-    out = dataclasses.replace(traj, pelvis=pelvis, pelvis_yaw=yaw, lfoot=lf, rfoot=rf)
+    feet, counts = {}, {}
+    for name in ("lfoot", "rfoot") + OPTIONAL_POINTS:  # the ankles, and the toes and heels it has
+        if getattr(traj, name) is not None:
+            feet[name], bad = repair_glitches(t, getattr(traj, name), foot_m)
+            counts[name] = int(bad.sum())
+    out = dataclasses.replace(traj, pelvis=pelvis, pelvis_yaw=yaw, **feet)
     return out, {"pelvis": int(both.sum()), "pelvis_step_times_s": [round(float(x), 3) for x in t[steps]],
-                 "pelvis_blended": int(blend.sum()), "lfoot": int(bl.sum()), "rfoot": int(br.sum())}
-
-
-# ---------------------------------------------------------------------------------------
-# Contact.
-
-
-def _speed(t, xy, smoothing_s):
-    dt = float(np.median(np.diff(t)))
-    v = np.gradient(np.asarray(xy, dtype=float)[:, :2], t, axis=0)
-    win = max(1, int(round(smoothing_s / dt)))
-    k = np.ones(win) / win
-    v = np.column_stack([np.convolve(v[:, j], k, mode="same") for j in range(2)])
-    return np.hypot(v[:, 0], v[:, 1])
-
-
-def contact_masks(t, feet, toes=None, rule="ankle", height_m=0.03, speed_mps=0.35, smoothing_s=0.05):
-    """Contact of each foot (list of two (K,) bool) from recorded 3D points.
-
-    Rules:
-        "ankle": ankle within height_m of its low height (5th percentile) and slower than
-            speed_mps (SOURCES.md's rule, the default of `motion_from_trajectory`).
-        "ankle_or_toe": that, or the toe within height_m of its low height and slower than
-            speed_mps (a pivot on the ball of the foot lifts the ankle, not the toe).
-        "height": the lower of (ankle, toe) above its own low height, below height_m; no
-            speed condition (retargeted feet slide at ~0.17 m/s median while in contact).
-    """
-    out = []
-    for i, f in enumerate(feet):
-        f = np.asarray(f, dtype=float)
-        za = f[:, 2] - np.percentile(f[:, 2], 5)
-        ca = (za < height_m) & (_speed(t, f, smoothing_s) < speed_mps)
-        if rule == "ankle":
-            out.append(ca)
-            continue
-        if toes is None:
-            raise ValueError(f"contact rule {rule!r} needs the toes")
-        toe = np.asarray(toes[i], dtype=float)
-        zt = toe[:, 2] - np.percentile(toe[:, 2], 5)
-        if rule == "ankle_or_toe":
-            out.append(ca | ((zt < height_m) & (_speed(t, toe, smoothing_s) < speed_mps)))
-        elif rule == "height":
-            out.append(np.minimum(za, zt) < height_m)
-        else:
-            raise ValueError(f"unknown contact rule {rule!r}")
-    return out
+                 "pelvis_blended": int(blend.sum()), **counts}
 
 
 # ---------------------------------------------------------------------------------------
@@ -409,18 +348,22 @@ def fit_lipm_omega2(motion, toes=None, cop="ankle", cutoff_hz=6.0, margin_s=0.5,
             "acc_rms": float(np.sqrt(np.mean(a ** 2)))}
 
 
-def load_take(data_dir, take, repair=True, contact_rule="ankle"):
-    """(motion, toes, repair counts) of a take's 100 Hz file, glitches repaired if asked."""
+def load_take(data_dir, take, repair=True, contact_rule="feet"):
+    """(motion, toes, repair counts) of a take's 100 Hz file, glitches repaired if asked.
+
+    toes: (ltoe, rtoe) (K, 3) of its `_ext` file, or None without one; `contact_rule`: one of
+    `analysis.prediction.CONTACT_RULES`.
+    """
     from analysis.prediction import motion_from_trajectory
+    from diagrams.recorded import with_ext_points
     from diagrams.trajectory_csv import read_trajectory_csv
 
-    traj = read_trajectory_csv(take_path(data_dir, take))
+    traj = with_ext_points(read_trajectory_csv(take_path(data_dir, take)))
     info = {}
     if repair:
         traj, info = clean_trajectory(traj)
-    ext = ext_path_for(take_path(data_dir, take))
-    toes = read_toes(ext, traj.t) if ext is not None else None
-    motion = motion_from_trajectory(traj, contact_rule=contact_rule, toes=toes)
+    toes = (traj.ltoe, traj.rtoe) if traj.ltoe is not None and traj.rtoe is not None else None
+    motion = motion_from_trajectory(traj, contact_rule)
     if repair:
         motion.valid = artefact_mask(traj, step_times=info["pelvis_step_times_s"])
         info["unscored_samples"] = int((~motion.valid).sum())

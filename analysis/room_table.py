@@ -2,8 +2,10 @@
 
     python -m analysis.room_table --seeds 0 5 --duration 30
 
-Runs both scenarios for each seed (same leader, same seeds; the room adds walls, a table and
-a passer-by who crosses between robot and leader, `diagrams/scenarios/experiment-velocity-room.yaml`)
+Runs both scenarios for each seed (same leader, same seeds, the same follower: the plain run
+takes the room scenario's one-model waist filter, `ROOM_FOLLOWER`; the room adds walls, a
+table and a passer-by who crosses between robot and leader,
+`diagrams/scenarios/experiment-velocity-room.yaml`)
 and prints, per seed: the mean and max position error of each, their ratio, and the farthest
 the perception's valid measurement of the leader's waist was from the truth after the
 control start (more than 0.5 m: the partner swapped for something else), with the share of
@@ -26,11 +28,17 @@ from diagrams.scenario import Override, load_scenario
 SWAP_M = 0.5  # the issue's threshold: an estimate this far from the leader is someone else
 
 
+# experiment-velocity-room's follower differs from experiment-velocity's by this setting
+ROOM_FOLLOWER = "sensor.lrf.waist_filter_still_speed_std=[0.0, 0.0, 0.0]"
+
+
 def room_row(seed: int, duration_s: float, out_dir: Path) -> dict:
     """Both scenarios for one seed: their metrics and the room run's measurement check."""
     row = {"seed": seed}
     for name in ("experiment-velocity", "experiment-velocity-room"):
-        scenario = load_scenario(name, [Override(f"sim.seed={seed}"), Override(f"sim.duration_s={duration_s}")])
+        # the same follower with and without the room: the room scenario's one-model waist filter
+        same = [Override(ROOM_FOLLOWER)] if name == "experiment-velocity" else []
+        scenario = load_scenario(name, [Override(f"sim.seed={seed}"), Override(f"sim.duration_s={duration_s}"), *same])
         folder = out_dir / f"{name}-{seed}"
         folder.mkdir(parents=True)
         metrics = run(scenario=scenario, out_dir=folder, quiet=True, figures=False)

@@ -31,15 +31,21 @@ def take_files(data_dir: Path, take: str):
     return (data_dir / f"salsa_leader_cmu60_{take}_100hz.csv", data_dir / f"salsa_follower_cmu61_{take}_100hz.csv")
 
 
-def run_take(data_dir: Path, take: str, scenario: str, overrides=()) -> dict:
-    """One recorded-world run and its row's numbers (`overrides`: extra --set values)."""
-    leader_csv, follower_csv = take_files(data_dir, take)
+def run_recorded(leader_csv, follower_csv, scenario: str, overrides=()) -> dict:
+    """The recorded world of `scenario` on a leader's trajectory CSV, the whole recording:
+    its metrics, whether every logged signal stayed finite, and the robot's distance to the
+    human follower of the same take (`follower_csv`, or None)."""
     config = load_scenario(scenario, ["leader.kind=recorded", f"leader.trajectory='{leader_csv}'",
                                       "sim.duration_s=600", *overrides])
     log, metrics, _ = simulate(scenario=config)
     finite = all(np.all(np.isfinite(v)) for k, v in log.items() if k != "t")
-    distance = follower_distance(log, read_trajectory_csv(follower_csv))
-    return {"take": take, "scenario": scenario, "metrics": metrics, "finite": finite, "follower": distance}
+    distance = follower_distance(log, read_trajectory_csv(follower_csv)) if follower_csv else None
+    return {"scenario": scenario, "metrics": metrics, "finite": finite, "follower": distance}
+
+
+def run_take(data_dir: Path, take: str, scenario: str, overrides=()) -> dict:
+    """One recorded-world run of a shipped take and its row's numbers (`overrides`: extra --set values)."""
+    return {"take": take, **run_recorded(*take_files(data_dir, take), scenario, overrides)}
 
 
 def markdown(rows) -> str:

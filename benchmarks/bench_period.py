@@ -47,7 +47,8 @@ from diagrams.follow import build_follow_diagram
 from diagrams.scenario import load_scenario
 from diagrams.simulate import collect_log, simulator_config
 solver, duration, out = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-config = load_scenario("sim-velocity", [f"sim.duration_s={duration}", f"controller.solver={solver}"])
+config = load_scenario("sim-velocity", [f"sim.duration_s={duration}", f"controller.solver={solver}",
+                                        "controller.profile=paper"])  # as BENCHMARKS.md measured it
 diagram, handles = build_follow_diagram(config)
 simulator = Simulator(diagram)
 context = simulator.get_mutable_context()
@@ -129,7 +130,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from diagrams.follow import build_follow_diagram
 from diagrams.scenario import load_scenario
 from diagrams.simulate import simulator_config
-config = load_scenario("sim-velocity", ["sim.duration_s=3.0", f"controller.solver={sys.argv[1]}"])
+config = load_scenario("sim-velocity", ["sim.duration_s=3.0", f"controller.solver={sys.argv[1]}",
+                                        "controller.profile=paper"])  # as BENCHMARKS.md measured it
 diagram, handles = build_follow_diagram(config)
 simulator = Simulator(diagram)
 diagram.SetRandomContext(simulator.get_mutable_context(), RandomGenerator(config.sim.seed))

@@ -45,16 +45,20 @@ class EstimationHandles:
     logger: VectorLogSink
     rows: Dict[str, slice]
     perception: Optional[LeafSystem] = None  # sensor.kind lrf_scan
+    # with log_measurements: the measurement ports (systems.measurement.PORTS) logged too
+    measurement_logger: Optional[VectorLogSink] = None
+    measurement_rows: Optional[Dict[str, slice]] = None
 
 
 def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,
-                             N: Optional[int] = None):
+                             N: Optional[int] = None, log_measurements: bool = False):
     """Builds leader -> sensor -> estimator for `config`, logging the estimator.
 
     Args:
         config: the resolved scenario (its leader is used unless `motion` is given).
         motion: a leader motion to replay (a recording, a test motion).
         N: predictor steps (default controller.N); the constant-velocity baseline is kept.
+        log_measurements: also log what the estimator is fed (the measurement ports).
 
     Returns:
         (diagram, handles): the Diagram named "EstimationDiagram" and EstimationHandles.
@@ -79,10 +83,14 @@ def build_estimation_diagram(config: ScenarioConfig, *, motion: Optional[LeaderM
         builder.Connect(measurements.GetOutputPort(name), estimator.GetInputPort(name))
     logger, rows = log_ports(builder, {name: estimator.GetOutputPort(name) for name in ESTIMATOR_SIGNALS},
                              config.controller.dt)
+    mlogger = mrows = None
+    if log_measurements:
+        mlogger, mrows = log_ports(builder, {name: measurements.GetOutputPort(name) for name, _ in MEASUREMENT_PORTS},
+                                   config.controller.dt, name="log_measurements")
     diagram = builder.Build()
     diagram.set_name("EstimationDiagram")
     return diagram, EstimationHandles(leader=leader, sensor=sensor, estimator=estimator, logger=logger, rows=rows,
-                                      perception=perception)
+                                      perception=perception, measurement_logger=mlogger, measurement_rows=mrows)
 
 
 def simulate_estimation(config: ScenarioConfig, *, motion: Optional[LeaderMotion] = None,

@@ -103,10 +103,11 @@ class ControllerConfig:
     # loops are sent) or the base's measured velocity ("measured").
     velocity_state: str = "command"
     offset_s: float = 0.002  # event offset after the sensor's sample: sensor-to-command latency
-    # paper: Sect. IV-V as printed; robust: not the paper's (docs/CONTROL.md): even weights
+    # robust (the default, of every shipped scenario too; docs/CONTROL.md): even weights
     # weight_scale, Riccati terminal cost, input weight from the robust bandwidth, braking
-    # constraint at robust_braking_fraction of a_max.
-    profile: str = "paper"
+    # constraint at robust_braking_fraction of a_max. paper: Sect. IV-V as printed (its
+    # nearly greedy weights swing on real dancers: docs/CONTROL.md).
+    profile: str = "robust"
     # Closed-loop bandwidth omega of the robust profile's LQR, per level (docs/CONTROL.md).
     # Velocity level (integrator, gain omega): pi / (4 * 0.1 s), 45 deg phase margin left
     # with an unknown 100 ms delay.

@@ -1,14 +1,18 @@
 """Reading and writing recorded human motion in the trajectory CSV format of DESIGN.md.
 
 Header: `t,pelvis_x,pelvis_y,pelvis_z,pelvis_yaw,lfoot_x,lfoot_y,lfoot_z,rfoot_x,rfoot_y,rfoot_z`,
-SI units (s, m, rad), world frame, z up. Bad files raise `TrajectoryError` with one line that
-names the file and the problem.
+SI units (s, m, rad), world frame, z up; `lfoot`/`rfoot` are the ankles. Optional, each as a
+whole x,y,z triple: `ltoe_*`, `rtoe_*` (the toes' end, the ball of the foot's front) and
+`lheel_*`, `rheel_*` (the heels): motion capture has them, and a foot on its toes (a waltz
+rise, a salsa pivot) is planted although its ankle is up. Other columns are ignored. Bad files
+raise `TrajectoryError` with one line that names the file and the problem.
 """
 
 import dataclasses
 import io
 import os
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -26,6 +30,8 @@ COLUMNS = (
     "rfoot_z",
 )
 HEADER = ",".join(COLUMNS)
+# optional points, each written and read as a whole x, y, z triple
+OPTIONAL_POINTS = ("ltoe", "rtoe", "lheel", "rheel")
 
 
 class TrajectoryError(ValueError):
@@ -43,6 +49,8 @@ class RecordedTrajectory:
         lfoot: (K, 3) left foot in W [m].
         rfoot: (K, 3) right foot in W [m].
         source: where it came from.
+        ltoe, rtoe, lheel, rheel: (K, 3) toes and heels in W [m], or None where the file
+            has no such columns.
     """
 
     t: np.ndarray
@@ -51,6 +59,10 @@ class RecordedTrajectory:
     lfoot: np.ndarray
     rfoot: np.ndarray
     source: str = ""
+    ltoe: Optional[np.ndarray] = None
+    rtoe: Optional[np.ndarray] = None
+    lheel: Optional[np.ndarray] = None
+    rheel: Optional[np.ndarray] = None
 
     @property
     def dt_s(self) -> float:
@@ -100,8 +112,18 @@ def read_trajectory_csv(path) -> RecordedTrajectory:
         raise TrajectoryError(f"{path}: needs at least two samples, got {len(lines) - 1}")
     if data.shape[1] != len(header):
         raise TrajectoryError(f"{path}: rows have {data.shape[1]} values, header has {len(header)}")
-    col = {name: data[:, header.index(name)] for name in COLUMNS}
-    bad = [name for name in COLUMNS if not np.all(np.isfinite(col[name]))]
+    extra = {}
+    for point in OPTIONAL_POINTS:
+        names = [f"{point}_{c}" for c in "xyz"]
+        have = [n in header for n in names]
+        if any(have) and not all(have):
+            raise TrajectoryError(f"{path}: column {names[have.index(False)]} missing "
+                                  f"(the optional {point} needs x, y and z)")
+        if all(have):
+            extra[point] = names
+    used = list(COLUMNS) + [n for names in extra.values() for n in names]
+    col = {name: data[:, header.index(name)] for name in used}
+    bad = [name for name in used if not np.all(np.isfinite(col[name]))]
     if bad:
         row = int(np.argmax(~np.isfinite(col[bad[0]]))) + 2
         raise TrajectoryError(f"{path}: non-finite value in column {bad[0]} (line {row})")
@@ -117,10 +139,11 @@ def read_trajectory_csv(path) -> RecordedTrajectory:
         lfoot=np.column_stack([col["lfoot_x"], col["lfoot_y"], col["lfoot_z"]]),
         rfoot=np.column_stack([col["rfoot_x"], col["rfoot_y"], col["rfoot_z"]]),
         source=str(path),
+        **{point: np.column_stack([col[n] for n in names]) for point, names in extra.items()},
     )
 
 
-def write_trajectory_csv(path, t, pelvis, pelvis_yaw, lfoot, rfoot) -> None:
+def write_trajectory_csv(path, t, pelvis, pelvis_yaw, lfoot, rfoot, **points) -> None:
     """Writes a trajectory CSV atomically (a temporary file renamed into place).
 
     Args:
@@ -130,9 +153,15 @@ def write_trajectory_csv(path, t, pelvis, pelvis_yaw, lfoot, rfoot) -> None:
         pelvis_yaw: (K,) heading [rad].
         lfoot: (K, 3) left foot [m].
         rfoot: (K, 3) right foot [m].
+        points: optional `ltoe`, `rtoe`, `lheel`, `rheel`: (K, 3) [m] each, or None (not written).
     """
     path = Path(path)
-    data = np.column_stack([t, pelvis, pelvis_yaw, lfoot, rfoot])
+    unknown = sorted(set(points) - set(OPTIONAL_POINTS))
+    if unknown:
+        raise TypeError(f"write_trajectory_csv: unknown points {unknown}; known: {OPTIONAL_POINTS}")
+    extra = [p for p in OPTIONAL_POINTS if points.get(p) is not None]
+    header = ",".join(list(COLUMNS) + [f"{p}_{c}" for p in extra for c in "xyz"])
+    data = np.column_stack([t, pelvis, pelvis_yaw, lfoot, rfoot] + [points[p] for p in extra])
     tmp = path.with_name(path.name + ".part")
-    np.savetxt(tmp, data, delimiter=",", header=HEADER, comments="", fmt="%.6f")
+    np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.6f")
     os.replace(tmp, path)

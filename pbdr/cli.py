@@ -5,6 +5,7 @@ Verbs:
   predict    Table II of the paper (prediction RMSE) for a scenario's leader or a recorded CSV
   leader     the truth leader's motion alone: npz, trajectory CSV, footprint picture
   perceive   the LRF perception, open loop, on the laser scans of a ROS 1 / ROS 2 bag
+  import     motion capture (BVH, C3D) to a trajectory CSV
   diagram    export the follow diagram as DOT, SVG and PNG
   sweep      Monte Carlo robustness over seeds and settings (local processes or Dask)
   view       replay a run in Meshcat (live, or a standalone HTML page)
@@ -64,6 +65,42 @@ def _positive_seconds(text):
     return value
 
 
+def _import_rate(text):
+    """argparse type of `pbdr import --rate`: a positive rate [Hz], or `native` (None)."""
+    import math
+
+    if text.strip().lower() == "native":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a rate in Hz or native, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive rate in Hz or native, got {text!r}")
+    return value
+
+
+def _import_origin(text):
+    """argparse type of `pbdr import --origin`: `pelvis`, `none` or `X,Y` [m]."""
+    if text.strip().lower() in ("pelvis", "none"):
+        return text.strip().lower()
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected pelvis, none or X,Y in metres, got {text!r}") from None
+    return (x, y)
+
+
+def _import_floor(text):
+    """argparse type of `pbdr import --floor`: `auto`, `lowest`, `none` or a height [m]."""
+    if text.strip().lower() in ("auto", "lowest", "none"):
+        return text.strip().lower()
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, lowest, none or a height in metres, got {text!r}") from None
+
+
 def _add_scenario_args(parser, required=True):
     parser.add_argument("--scenario", required=required, help="shipped scenario name or YAML file")
     parser.add_argument("--seed", type=int, default=None, help="random seed (sets sim.seed)")
@@ -113,6 +150,9 @@ def _parser():
     p.add_argument("--horizons", type=_positive_seconds, nargs="+", default=[0.1, 0.2, 0.3],
                    help="prediction horizons T [s]")
     p.add_argument("--no-noise", action="store_true", help="feed the estimator noise-free measurements")
+    p.add_argument("--contact-rule", choices=("feet", "ankle"), default="feet",
+                   help="(--trajectory) the truth phases' contact rule: feet (ankle, toe or heel on the floor, "
+                        "default) or ankle (the ankle alone); prediction.json gives the share with no foot planted")
     p.add_argument("--duration", type=float, default=None,
                    help=f"seconds of leader motion (scenario only; sets sim.duration_s, default {PREDICT_DURATION_S:g})")
     _add_out_args(p, "predict")
@@ -139,6 +179,31 @@ def _parser():
                         "to each other for its motion")
     p.add_argument("--no-figures", action="store_true", help="skip perceive.png")
     _add_out_args(p, "perceive")
+
+    p = verbs.add_parser("import", help="motion capture (BVH, C3D) to a trajectory CSV")
+    p.add_argument("file", type=Path, metavar="FILE", help="a BVH or C3D file (told apart by its content)")
+    p.add_argument("--out", type=Path, required=True, metavar="CSV", help="the trajectory CSV to write")
+    p.add_argument("--rate", type=_import_rate, default=100.0, metavar="HZ|native",
+                   help="output rate by linear interpolation [Hz] (default 100), or native: the source's frames")
+    p.add_argument("--max-gap", type=float, default=0.1, metavar="S",
+                   help="C3D: the longest marker gap filled by a spline [s] (default 0.1); longer ones are refused")
+    p.add_argument("--scale", type=float, default=1.0, metavar="S",
+                   help="multiplies every position (BVH: file units to metres; default 1)")
+    p.add_argument("--pelvis-offset", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="BVH: where the root joint sits from the pelvis, in the root's frame and BVH units "
+                        "(pelvis = scale (root - R_root c); SOURCES.md's c of the salsa files)")
+    p.add_argument("--joints", default=None, metavar="ROLE=JOINT,...",
+                   help="BVH: joint names, e.g. pelvis=Hips,lfoot=LeftFoot,rfoot=RightFoot,ltoe=...,rtoe=... "
+                        "(default: the Poser-style or CMU/cgspeed names)")
+    p.add_argument("--floor", type=_import_floor, default="auto", metavar="auto|lowest|none|Z",
+                   help="lowest: z = 0 at the 1st percentile of the lowest toe/heel (else ankle); none; or the "
+                        "floor's height [m]; auto (default): lowest for a BVH, none for a C3D")
+    p.add_argument("--origin", type=_import_origin, default="pelvis", metavar="pelvis|none|X,Y",
+                   help="pelvis (default): x, y shifted so that the pelvis starts at (0, 0); none; or X,Y [m] subtracted")
+    p.add_argument("--up", choices=("auto", "x", "y", "z"), default=None,
+                   help="C3D: the file's up axis (default auto: the axis along which the pelvis is above the ankles)")
+    p.add_argument("--subject", default=None, help="C3D: the Subject: prefix of the markers, for a file of several")
+    p.add_argument("--force", action="store_true", help="replace an existing CSV")
 
     p = verbs.add_parser("diagram", help="export the follow diagram (DOT, SVG, PNG)")
     p.add_argument("--scenario", required=True, help="shipped scenario name or YAML file")
@@ -291,6 +356,7 @@ def _run(args) -> int:
                     seed=args.seed or 0,
                     out_dir=tmp,
                     sensor_noise=not args.no_noise,
+                    contact_rule=args.contact_rule,
                 )
             except TrajectoryError as e:  # the analysis's own refusal: name the file
                 raise TrajectoryError(f"{args.trajectory}: {e}") from None
@@ -321,6 +387,20 @@ def _run(args) -> int:
                   f"{trajectory['stretches']} valid stretches)")
         else:
             print(f"  no trajectory.csv: {trajectory['why_not_written']}")
+        return 0
+
+    if args.verb == "import":
+        from analysis.mocap_import import parse_joints
+        from analysis.mocap_import import run as run_import
+
+        summary = run_import(path=args.file, out=args.out, force=args.force, rate_hz=args.rate,
+                             max_gap_s=args.max_gap, scale=args.scale,
+                             joints=parse_joints(args.joints) if args.joints else None,
+                             pelvis_offset=args.pelvis_offset, floor=args.floor, origin=args.origin,
+                             up=args.up, subject=args.subject)
+        extra = f", with {', '.join(summary['points'])}" if summary["points"] else ""
+        print(f"wrote {args.out}: {summary['rows']} rows at {summary['rate_hz']:g} Hz over "
+              f"{summary['duration_s']:.2f} s{extra} ({summary['detail']}; source {summary['source_rate_hz']:g} Hz)")
         return 0
 
     if args.verb == "view":
@@ -481,6 +561,7 @@ def _main(argv) -> int:
 
         return bench_main(argv[1:])
     args = _parser().parse_args(argv)
+    from analysis.mocap_import import MocapError
     from analysis.perceive import PerceiveError
     from systems.lcm_signal import LinkError
     from analysis.run_folder import RunFolderError
@@ -493,7 +574,7 @@ def _main(argv) -> int:
     try:
         return _run(args)
     except (ScenarioError, TrajectoryError, RunFolderError, SweepError, ViewError, BagError, PerceiveError,
-            LinkError) as e:
+            LinkError, MocapError) as e:
         sys.stderr.write(f"pbdr {args.verb}: {e}\n")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -87,6 +87,9 @@ class LrfSensorConfig:
     # Perception: constant-velocity Kalman smoothing of the fitted waist pose, white-acceleration
     # std per axis (m/s^2, m/s^2, deg/s^2); zeros = off (the raw per-scan fit).
     waist_filter_accel_std: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # ... and a second model of a partner who stands (systems/pose_smoother.py): the std of
+    # his sway's speed (m/s, m/s, deg/s); zeros = the one constant-velocity model above.
+    waist_filter_still_speed_std: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     room: RoomConfig = dataclasses.field(default_factory=RoomConfig)  # what else the scanners see, in W (systems/room.py): walls, tables, passers-by; empty = the leader alone
 
 
@@ -124,8 +127,15 @@ def lrf_setup(config: LrfSensorConfig) -> Tuple[LrfMountConfig, LeaderBody, Perc
     acc = [float(v) for v in config.waist_filter_accel_std]
     if len(acc) != 3 or min(acc) < 0:
         raise ValueError("sensor.lrf.waist_filter_accel_std must be 3 non-negative numbers")
+    still = [float(v) for v in config.waist_filter_still_speed_std]
+    if len(still) != 3 or min(still) < 0:
+        raise ValueError("sensor.lrf.waist_filter_still_speed_std must be 3 non-negative numbers")
+    if max(still) > 0 and min(acc) <= 0:
+        raise ValueError("sensor.lrf.waist_filter_still_speed_std needs waist_filter_accel_std on every axis "
+                         "(the moving model)")
     perception = PerceptionConfig(mounts=mounts,
-                                  waist_filter_accel_std=(acc[0], acc[1], math.radians(acc[2])))
+                                  waist_filter_accel_std=(acc[0], acc[1], math.radians(acc[2])),
+                                  waist_filter_still_speed_std=(still[0], still[1], math.radians(still[2])))
     return mounts, body, perception
 
 

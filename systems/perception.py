@@ -64,6 +64,7 @@ from systems.leg_fit import detect_legs, fit_circle_radius_prior, fit_leg
 from systems.lipm import wrap_angle_float
 from systems.lrf_scan import LeaderBody, LrfMountConfig, compose_pose, unit_directions
 from systems.people_tracker import PeopleTracker, PeopleTrackerConfig
+from systems.pose_smoother import PoseSmoother, PoseSmootherSettings
 from systems.scan_background import BackgroundConfig, ScanBackground
 from systems.scan_geometry import ScanGeometry, checked_ranges, valid_returns
 from systems.scan_matching import ScanMatchingConfig, ScanOdometry
@@ -141,6 +142,9 @@ class PerceptionConfig:
         waist_filter_meas_std: (m, m, rad) per-scan fit noise the filter assumes (the fit's
             RMS error on the default scanners at d = 0.45 m: ~4 mm, ~1.7 deg).
         waist_filter_reset_s: the filter restarts from the fit after a longer gap.
+        waist_filter_still_speed_std: (m/s, m/s, rad/s) sway speed of a second model, the
+            partner standing (`systems.pose_smoother`, an IMM with the constant-velocity
+            model above); zeros: the constant-velocity model alone.
     """
 
     body: LeaderBody = dataclasses.field(default_factory=LeaderBody)
@@ -182,6 +186,7 @@ class PerceptionConfig:
     waist_filter_accel_std: Tuple[float, float, float] = (0.0, 0.0, 0.0)
     waist_filter_meas_std: Tuple[float, float, float] = (0.004, 0.004, np.radians(1.7))
     waist_filter_reset_s: float = 0.3
+    waist_filter_still_speed_std: Tuple[float, float, float] = (0.0, 0.0, 0.0)
     # A return whose range differs by more than this from both neighbouring returns (an
     # isolated beam: a spurious return) is dropped before the fits; 0 = keep all.
     isolated_return_m: float = 0.05
@@ -236,6 +241,9 @@ class PerceptionOutput:
     # (K, 2) W: the centroids of the returns of the partner's legs seen on this scan (leg-only
     # mode; what labelled scans mark)
     leg_centroids: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    # (M, 2) W: the centroids of the returns of every tracked person's legs seen on this scan
+    # (leg-only mode; the partner's among them)
+    people_leg_centroids: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     # (C, 2) W and (C,) bool: this scan's leg candidates and whether each lay on the scenery
     candidates: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     candidates_scenery: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, bool))
@@ -270,6 +278,13 @@ class LrfPerception:
         self._wf_x: Optional[np.ndarray] = None  # (3, 2) waist filter: [pose, rate] per axis
         self._wf_P: Optional[np.ndarray] = None  # (3, 2, 2)
         self._wf_t: Optional[float] = None
+        cfg = self.config
+        self._smoother = None  # the two-model waist smoother, when configured
+        if any(v > 0 for v in cfg.waist_filter_still_speed_std):
+            self._smoother = PoseSmoother(PoseSmootherSettings(
+                moving_accel_std=tuple(cfg.waist_filter_accel_std),
+                still_speed_std=tuple(cfg.waist_filter_still_speed_std),
+                meas_std=tuple(cfg.waist_filter_meas_std)))
         self._axes = np.array(self.config.body.waist_semi_axes, dtype=float)
         self._legs = np.zeros((2, 2))
         self._vel = np.zeros((2, 2))
@@ -521,9 +536,16 @@ class LrfPerception:
 
     # -- waist filter --------------------------------------------------------------------
     def _filter_waist(self, z: np.ndarray, t: Optional[float], dt: float) -> np.ndarray:
-        """Constant-velocity Kalman filter per axis of the fitted waist pose z (3,)."""
+        """Constant-velocity Kalman filter per axis of the fitted waist pose z (3,), or the
+        two-model smoother (standing / moving) when a still model is configured."""
         cfg = self.config
         h = dt if (t is None or self._wf_t is None) else t - self._wf_t
+        if self._smoother is not None:
+            self._wf_t = t
+            if self._wf_x is None or h <= 0 or h > cfg.waist_filter_reset_s:
+                self._wf_x = z.copy()  # started
+                return self._smoother.start(z)
+            return self._smoother.update(z, h)
         r = np.asarray(cfg.waist_filter_meas_std, dtype=float) ** 2
         if self._wf_x is None or h <= 0 or h > cfg.waist_filter_reset_s:
             self._wf_x = np.column_stack([z, np.zeros(3)])
@@ -661,19 +683,20 @@ class LrfPerception:
                 continue
             g = geometry.get(name) or ScanGeometry.of_scanner(cfg.mounts.scanner)
             r = checked_ranges(scans[name], g, name)
-            idx = np.flatnonzero(valid_returns(r, g))
+            valid = valid_returns(r, g)
+            idx = np.flatnonzero(valid)
             dirs = g.unit_directions() if name in geometry else unit_directions(cfg.mounts.scanner)
-            local.append((name, m, g, r, idx, dirs[idx] * r[idx, None]))
+            local.append((name, m, g, r, valid, idx, dirs[idx] * r[idx, None]))
         if self._odometry is not None and local:
-            name, m, _, _, _, P = local[0]
+            name, m, _, _, _, _, P = local[0]
             # the first scanner's motion, moved to the robot frame
             pose_s = self._odometry.update(P)
             rp = compose_pose(compose_pose(rp, m), compose_pose(pose_s, inverse_pose(m)))
         kept = []
-        for name, m, g, r, idx, P in local:
+        for name, m, g, r, valid, idx, P in local:
             c = detect_leg_candidates(P, idx, r[idx], g.angle_increment_rad, cfg.legs)
             pose_w = compose_pose(rp, m)
-            kept.append((pose_w, g, r, idx, transform_points(P, pose_w)))
+            kept.append((pose_w, g, r, valid, idx, P))
             if len(c):
                 cents.append(transform_points(c.centroid, pose_w))
                 centers.append(transform_points(c.center, pose_w))
@@ -686,15 +709,14 @@ class LrfPerception:
         else:
             cands = LegCandidates.empty()
         scenery = self._background.is_scenery(cands.centroid)
-        out = self._people.update(cands, scenery, rp, t)
+        out = self._people.update(cands, scenery, rp, t, seen_free=self._background.seen_free)
         # the scan goes into the background without the returns of the people tracked (a
         # partner who stands still stays a person)
         legs = self._people.tracked_legs()
-        for pose_w, g, r, idx, pts in kept:
-            valid = np.zeros(g.n_beams, bool)
-            valid[idx] = True
+        for pose_w, g, r, valid, idx, P in kept:
             unseen = np.zeros(g.n_beams, bool)
-            if len(legs) and len(pts):
+            if len(legs) and len(P):
+                pts = transform_points(P, pose_w)
                 d2 = ((pts[:, None, :] - legs[None, :, :]) ** 2).sum(-1).min(1)
                 unseen[idx[d2 <= cfg.person_clearance_m ** 2]] = True
             self._background.add(t, pose_w, r, g, valid, unseen)
@@ -722,6 +744,7 @@ class LrfPerception:
             mode="legs" if partner else "none",
             people=out.people[out.people[:, 3] > 0, :3].copy(),
             leg_centroids=out.partner_leg_centroids.copy(),
+            people_leg_centroids=out.people_leg_centroids,
             candidates=cands.centroid.copy(),
             candidates_scenery=np.asarray(scenery, bool).copy(),
             robot_pose=np.array(rp, dtype=float),

@@ -1,21 +1,28 @@
 """Support phases of a recorded motion from its feet: the truth labelling of recordings.
 
-A recording holds the pelvis and the feet, never the phase: the phase comes from the feet,
-by the contact rule of `../shared/data/cmu_salsa/SOURCES.md`. A foot is in contact when
-its ankle is within `contact_height_m` of its low height (5th percentile) and its
-horizontal speed (smoothed over `smoothing_s`) is below `contact_speed_mps`. One foot in
-contact: single support on it; both: double support, the support being the foot that
-landed last; none (a hop, or a pivot the retargeting blurred): double support. Phases
-shorter than `min_phase_s` are merged into their neighbours. Non-causal (centred
-smoothing): the truth of a recorded world and of its analysis, never the estimator's.
+A recording holds the pelvis and the feet, never the phase: the phase comes from the feet.
+A point of a foot (the ankle; the toe and the heel where the recording has them) touches the
+floor when it is within `contact_height_m` of its own low height (its `LOW_PERCENTILE`th
+percentile over the recording) and its horizontal speed (single-frame glitches removed,
+smoothed over `smoothing_s`) is below `contact_speed_mps`. A foot is planted when any of its
+points touches: its ankle, or its toe (a waltz rise, a salsa pivot on the ball of the foot:
+heel and ankle up, weight on the toes), or its heel. Without toes and heels this is the
+ankle rule of `../shared/data/cmu_salsa/SOURCES.md`, unchanged.
+
+One foot planted: single support on it; both: double support, the support being the foot
+that landed last; none (a hop, or a pivot a recording without toes blurs): double support.
+Phases shorter than `min_phase_s` are merged into their neighbours. Non-causal (centred
+smoothing, whole-recording percentiles): the truth of a recorded world and of its analysis,
+never the estimator's.
 """
 
 import numpy as np
 
-CONTACT_HEIGHT_M = 0.03  # above the foot's 5th-percentile height
-CONTACT_SPEED_MPS = 0.35  # horizontal speed below which a low foot is planted
-SMOOTHING_S = 0.05  # centred moving average of the foot speed
+CONTACT_HEIGHT_M = 0.03  # above the point's low height
+CONTACT_SPEED_MPS = 0.35  # horizontal speed below which a low point is on the floor
+SMOOTHING_S = 0.05  # centred moving average of the point's speed
 MIN_PHASE_S = 0.03  # shorter phases are merged into their neighbours
+LOW_PERCENTILE = 5.0  # a point's low height: this percentile of its height over the recording
 
 
 def median3(x) -> np.ndarray:
@@ -27,20 +34,35 @@ def median3(x) -> np.ndarray:
     return out
 
 
-def ankle_contact(t, foot, contact_height_m: float = CONTACT_HEIGHT_M,
-                  contact_speed_mps: float = CONTACT_SPEED_MPS, smoothing_s: float = SMOOTHING_S) -> np.ndarray:
-    """(K,) bool: the foot (K, 3) is planted, by the ankle rule above."""
+def horizontal_speed(t, point, smoothing_s: float = SMOOTHING_S) -> np.ndarray:
+    """(K,) horizontal speed [m/s] of a point (K, 3): median of three on x, y, central
+    differences, centred moving average over smoothing_s."""
     t = np.asarray(t, dtype=float)
-    foot = np.asarray(foot, dtype=float)
     dt = float(np.median(np.diff(t)))
     win = max(1, int(round(smoothing_s / dt)))
     kernel = np.ones(win) / win
-    xy = median3(foot[:, :2])
-    v = np.gradient(xy, t, axis=0)
+    v = np.gradient(median3(np.asarray(point, dtype=float)[:, :2]), t, axis=0)
     v = np.column_stack([np.convolve(v[:, j], kernel, mode="same") for j in range(2)])
-    speed = np.hypot(v[:, 0], v[:, 1])
-    low = np.percentile(foot[:, 2], 5)
-    return (foot[:, 2] < low + contact_height_m) & (speed < contact_speed_mps)
+    return np.hypot(v[:, 0], v[:, 1])
+
+
+def point_contact(t, point, contact_height_m: float = CONTACT_HEIGHT_M,
+                  contact_speed_mps: float = CONTACT_SPEED_MPS, smoothing_s: float = SMOOTHING_S) -> np.ndarray:
+    """(K,) bool: the point (K, 3) is on the floor: low relative to its own low height, and slow."""
+    point = np.asarray(point, dtype=float)
+    low = np.percentile(point[:, 2], LOW_PERCENTILE)
+    return (point[:, 2] < low + contact_height_m) & (horizontal_speed(t, point, smoothing_s) < contact_speed_mps)
+
+
+def foot_contact(t, ankle, toe=None, heel=None, contact_height_m: float = CONTACT_HEIGHT_M,
+                 contact_speed_mps: float = CONTACT_SPEED_MPS, smoothing_s: float = SMOOTHING_S) -> np.ndarray:
+    """(K,) bool: the foot is planted: its ankle, or its toe or heel where given ((K, 3) or
+    None), is on the floor (`point_contact`). Ankle alone: the ankle rule."""
+    out = np.zeros(len(np.asarray(t)), dtype=bool)
+    for point in (ankle, toe, heel):
+        if point is not None:
+            out |= point_contact(t, point, contact_height_m, contact_speed_mps, smoothing_s)
+    return out
 
 
 def phases_from_contacts(t, contact_left, contact_right, min_phase_s: float = MIN_PHASE_S):
@@ -77,8 +99,27 @@ def phases_from_contacts(t, contact_left, contact_right, min_phase_s: float = MI
     return np.where(ds, support, label), ds
 
 
-def recorded_phases(t, left_foot, right_foot, **contact_options):
-    """(support, double_support) of a recording by the ankle rule (`ankle_contact` options)."""
-    min_phase_s = contact_options.pop("min_phase_s", MIN_PHASE_S)
-    return phases_from_contacts(t, ankle_contact(t, left_foot, **contact_options),
-                                ankle_contact(t, right_foot, **contact_options), min_phase_s)
+def recorded_phases(t, left, right, *, ltoe=None, rtoe=None, lheel=None, rheel=None,
+                    contact_height_m: float = CONTACT_HEIGHT_M, contact_speed_mps: float = CONTACT_SPEED_MPS,
+                    smoothing_s: float = SMOOTHING_S, min_phase_s: float = MIN_PHASE_S):
+    """(support (K,) int, double_support (K,) bool) of a recording from its feet.
+
+    Args:
+        t: (K,) times [s].
+        left, right: (K, 3) the ankles in W [m].
+        ltoe, rtoe, lheel, rheel: (K, 3) the toes and heels in W [m], each or None (a foot
+            without them: the ankle rule).
+        contact_height_m, contact_speed_mps, smoothing_s: `point_contact`'s thresholds.
+        min_phase_s: shorter phases merged into their neighbours.
+    """
+    options = dict(contact_height_m=contact_height_m, contact_speed_mps=contact_speed_mps, smoothing_s=smoothing_s)
+    return phases_from_contacts(t, foot_contact(t, left, ltoe, lheel, **options),
+                                foot_contact(t, right, rtoe, rheel, **options), min_phase_s)
+
+
+def no_foot_planted_share(t, left, right, *, ltoe=None, rtoe=None, lheel=None, rheel=None, **contact_options) -> float:
+    """Share of the samples in which neither foot is planted (`foot_contact`, before the
+    phases' merging): what the rule labels double support for want of a foot."""
+    cl = foot_contact(t, left, ltoe, lheel, **contact_options)
+    cr = foot_contact(t, right, rtoe, rheel, **contact_options)
+    return float(np.mean(~cl & ~cr))

@@ -24,10 +24,9 @@ is scenery until he moves (the partner's start region decides that: `systems/peo
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
-from typing import Deque, Dict, Optional, Tuple
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 
@@ -63,6 +62,54 @@ class BackgroundConfig:
     horizon_s: float = 6.0
 
 
+class _KeptScans:
+    """The kept scans of one beam geometry, oldest first, in arrays that grow at the end and
+    are dropped from the front (a view of rows [start, end)). Each row of `ranges` holds
+    the scan's ranges between `pad` columns of inf either side, up to the full turn's beam
+    index plus `pad`: a bearing's window of beams is read without clipping, and a beam outside
+    the field of view reads inf, a beam that went through (no return)."""
+
+    def __init__(self, geometry: ScanGeometry, pad: int):
+        self.pad = pad
+        self.per_turn = 2.0 * math.pi / abs(geometry.angle_increment_rad)
+        self.n_cols = pad + max(geometry.n_beams, int(math.ceil(self.per_turn)) + 1) + pad
+        self.n_beams = geometry.n_beams
+        self.times = np.zeros(0)
+        self.poses = np.zeros((0, 3))
+        self.ranges = np.zeros((0, self.n_cols))
+        self.start = self.end = 0
+
+    def __len__(self) -> int:
+        return self.end - self.start
+
+    def last_time(self) -> float:
+        return float(self.times[self.end - 1])
+
+    def append(self, t: float, pose: np.ndarray, ranges: np.ndarray) -> None:
+        if self.end == self.times.size:
+            live = len(self)
+            if self.times.size and 2 * live <= self.times.size:  # the live rows to the front, in place
+                self.times[:live] = self.times[self.start:self.end]
+                self.poses[:live] = self.poses[self.start:self.end]
+                self.ranges[:live] = self.ranges[self.start:self.end]
+            else:  # room for as many again
+                cap = max(2 * live, 8)
+                times, poses = np.zeros(cap), np.zeros((cap, 3))
+                rng = np.full((cap, self.n_cols), np.inf)
+                times[:live], poses[:live] = self.times[self.start:self.end], self.poses[self.start:self.end]
+                rng[:live] = self.ranges[self.start:self.end]
+                self.times, self.poses, self.ranges = times, poses, rng
+            self.start, self.end = 0, live
+        self.times[self.end] = t
+        self.poses[self.end] = pose
+        self.ranges[self.end, self.pad:self.pad + self.n_beams] = ranges
+        self.end += 1
+
+    def drop_before(self, t: float) -> None:
+        while self.start < self.end and self.times[self.start] < t:
+            self.start += 1
+
+
 class ScanBackground:
     """The recent scans; `add` each scan (after asking about it), then `share` of any points."""
 
@@ -71,9 +118,8 @@ class ScanBackground:
         self.reset()
 
     def reset(self) -> None:
-        # per beam geometry: times (S,), scanner poses (S, 3), ranges (S, n_beams)
-        self._kept: Dict[ScanGeometry, Tuple[Deque[float], Deque[np.ndarray], Deque[np.ndarray]]] = {}
-        self._stacked: Dict[ScanGeometry, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # per beam geometry: the scans kept (times, scanner poses, ranges)
+        self._kept: Dict[ScanGeometry, _KeptScans] = {}
         self._t: Optional[float] = None
 
     def add(self, t: float, scanner_pose, ranges, geometry: ScanGeometry, valid: np.ndarray,
@@ -85,22 +131,17 @@ class ScanBackground:
         stands is neither hit nor free). Scans closer than `keep_interval_s` to the last kept
         one of the same geometry are not kept."""
         c = self.config
-        times, poses, ranges_kept = self._kept.setdefault(
-            geometry, (collections.deque(), collections.deque(), collections.deque()))
+        kept = self._kept.get(geometry)
+        if kept is None:
+            kept = self._kept[geometry] = _KeptScans(geometry, c.max_half_beams)
         self._t = float(t) if self._t is None else max(self._t, float(t))
-        if times and t - times[-1] < c.keep_interval_s - 1e-9:  # a scan period of exactly the interval keeps all
+        if len(kept) and t - kept.last_time() < c.keep_interval_s - 1e-9:  # a scan period of exactly the interval keeps all
             return
-        times.append(float(t))
-        poses.append(np.asarray(scanner_pose, dtype=float).copy())
         r = np.where(valid, np.asarray(ranges, dtype=float), np.inf)
         if unseen is not None:
             r = np.where(unseen, np.nan, r)  # NaN: neither a hit nor through
-        ranges_kept.append(r)
-        while times and times[0] < t - c.horizon_s:
-            times.popleft()
-            poses.popleft()
-            ranges_kept.popleft()
-        self._stacked.pop(geometry, None)
+        kept.append(float(t), np.asarray(scanner_pose, dtype=float), r)
+        kept.drop_before(t - c.horizon_s)
 
     def evidence(self, points: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(weighted hits (K,), weighted observations (K,), number of observations (K,)) of
@@ -112,32 +153,31 @@ class ScanBackground:
         if self._t is None or pts.shape[0] == 0:
             return hits, seen, count
         margin = self.config.hit_margin_m
-        for g, (times, poses, ranges) in self._kept.items():
-            if not times:
+        h = self.config.max_half_beams
+        offsets = np.arange(-h, h + 1)
+        for g, kept in self._kept.items():
+            if not len(kept):
                 continue
-            st = self._stacked.get(g)
-            if st is None:
-                st = self._stacked[g] = (np.array(times), np.array(poses), np.array(ranges))
-            T, P, R = st
+            T = kept.times[kept.start:kept.end]
+            P = kept.poses[kept.start:kept.end]
             d = pts[None, :, :] - P[:, None, :2]  # (S, K, 2)
             dist = np.hypot(d[..., 0], d[..., 1])
             bearing = np.arctan2(d[..., 1], d[..., 0]) - P[:, 2:3]
-            per_turn = 2.0 * math.pi / abs(g.angle_increment_rad)
-            k = np.rint(((bearing - g.angle_min_rad) / g.angle_increment_rad) % per_turn).astype(int)
+            k = np.rint(((bearing - g.angle_min_rad) / g.angle_increment_rad) % kept.per_turn).astype(int)
             # the beams within the margin's angle either side: a thin table leg between two
             # beams of an old scan is not seen through
-            w = np.clip(np.ceil(margin / np.maximum(dist * abs(g.angle_increment_rad), 1e-9)), 1, self.config.max_half_beams)
-            h = self.config.max_half_beams
-            offsets = np.arange(-h, h + 1)
-            kj = k[..., None] + offsets  # (S, K, 2h + 1) the beams around each bearing
-            use = (np.abs(offsets) <= w[..., None]) & (kj >= 0) & (kj < g.n_beams)
-            r = R[np.arange(R.shape[0])[:, None, None], np.clip(kj, 0, g.n_beams - 1)]
+            w = np.clip(np.ceil(margin / np.maximum(dist * abs(g.angle_increment_rad), 1e-9)), 1, h)
+            # (S, K, 2h + 1) the ranges of the beams around each bearing (inf: outside the
+            # window, or outside the field of view: they see neither a hit nor anything before)
+            row = (np.arange(kept.start, kept.end) * kept.n_cols + h)[:, None, None]
+            r = np.take(kept.ranges, row + (k[..., None] + offsets))
+            r[np.abs(offsets) > w[..., None]] = np.inf
             dd = dist[..., None]
             with np.errstate(invalid="ignore"):
-                hit = (use & (np.abs(r - dd) <= margin)).any(-1)
-                near = (use & (r < dd - margin)).any(-1)  # some beam of the window returned before the point
-                beyond = (~use | (r > dd + margin)).all(-1)  # every beam of the window went past it
-            inside_any = use.any(-1)
+                hit = (np.abs(r - dd) <= margin).any(-1)
+                near = (r < dd - margin).any(-1)  # some beam of the window returned before the point
+                beyond = (r > dd + margin).all(-1)  # every beam of the window went past it (NaN: unseen)
+            inside_any = k - w < g.n_beams  # some beam of the window is in the field of view
             through = inside_any & beyond & ~near
             obs = hit | through
             w = np.exp(-np.maximum(self._t - T, 0.0) / self.config.time_constant_s)[:, None]
@@ -153,6 +193,12 @@ class ScanBackground:
             out = hits / seen
         out[count < self.config.min_observations] = np.nan
         return out
+
+    def seen_free(self, points: np.ndarray) -> np.ndarray:
+        """(K,) bool: the floor is seen at these points (observed at least min_observations
+        times, hit on fewer than static_share of them): nothing stands there now."""
+        s = self.share(points)
+        return ~np.isnan(s) & (np.nan_to_num(s, nan=1.0) < self.config.static_share)
 
     def is_scenery(self, points: np.ndarray) -> np.ndarray:
         """(K,) bool: hit on at least `static_share` of its observations, or unknown and

@@ -1,5 +1,5 @@
-"""Closed loops in hold (issue 16): the paper's follower against the force-aware one on the
-same leader and seed; a hold without stiffness leaves the leader on his plan; a short run
+"""Closed loops in hold (issue 16): the paper's follower (profile paper, as docs/HOLD.md
+measured it) against the force-aware one on the same leader and seed; a hold without stiffness leaves the leader on his plan; a short run
 of each shipped hold scenario writes the hold's figure and metrics."""
 
 import numpy as np
@@ -9,8 +9,12 @@ from analysis.runs import run, simulate
 from diagrams import load_scenario
 
 
+# docs/HOLD.md's follower: the paper's profile (the hold scenarios' default is robust)
+PAPER = "controller.profile=paper"
+
+
 def _metrics(scenario, *overrides):
-    return simulate(scenario=load_scenario(scenario, list(overrides)))[1]
+    return simulate(scenario=load_scenario(scenario, [PAPER, *overrides]))[1]
 
 
 def test_the_hold_figure_from_a_log(tmp_path):

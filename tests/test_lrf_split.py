@@ -26,13 +26,14 @@ FAULTS = ("sensor.faults=[{kind: delay, start_s: 0.5, duration_s: 0.6, size: 0.1
           "{kind: dropout, start_s: 1.8, duration_s: 0.1}, "
           "{kind: heading_flip, start_s: 2.0, duration_s: 0.06}, "
           "{kind: outlier, start_s: 2.2, duration_s: 0.06, size: 0.3}]")
-# The reference predates controller.profile: the paper's formulation, which the experiment-*
-# scenarios used then (they now default to robust).
-PAPER = "controller.profile=paper"
+# The reference predates controller.profile and the waist smoother's still model: the paper's
+# formulation and the one constant-velocity waist filter, which the experiment-* scenarios
+# used then.
+PAPER = ["controller.profile=paper", "sensor.lrf.waist_filter_still_speed_std=[0.0, 0.0, 0.0]"]
 RUNS = {
-    "velocity": ("experiment-velocity", ["sim.duration_s=3.0", "sim.seed=4", PAPER]),
-    "acceleration": ("experiment-acceleration", ["sim.duration_s=3.0", "sim.seed=4", PAPER]),
-    "velocity_faults": ("experiment-velocity", ["sim.duration_s=2.6", "sim.seed=4", FAULTS, PAPER]),
+    "velocity": ("experiment-velocity", ["sim.duration_s=3.0", "sim.seed=4", *PAPER]),
+    "acceleration": ("experiment-acceleration", ["sim.duration_s=3.0", "sim.seed=4", *PAPER]),
+    "velocity_faults": ("experiment-velocity", ["sim.duration_s=2.6", "sim.seed=4", FAULTS, *PAPER]),
 }
 SIGNALS = ("measured_waist_pose", "measured_feet", "measurement_status", "estimated_state",
            "predicted_target", "command", "robot_pose", "robot_velocity")

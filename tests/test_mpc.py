@@ -115,7 +115,9 @@ def reference_solution(command_kind, p_h, p0, v0, u1, u2, bounds, dt, weights, a
 
 
 def scenario(kind="velocity", **controller):
+    """The paper's QP (the references below write its cost and rows out), changed."""
     config = ScenarioConfig()
+    config.controller.profile = "paper"
     config.controller.kind = kind
     for k, v in controller.items():
         setattr(config.controller, k, v)

@@ -225,6 +225,7 @@ def test_affine_maps_equal_cost_and_bounds(command_kind, use_jerk, accel_cost):
 @pytest.mark.parametrize("kind", ["velocity", "acceleration"])
 def test_update_vectors_and_first_command_interval_match_mpc_qp(kind):
     config = ScenarioConfig()
+    config.controller.profile = "paper"  # the row layout below is the paper's (no braking rows)
     config.controller.kind = kind
     config.controller.solver = "osqp_persistent"
     mpc = FollowerMpc(params.controller_params(config))

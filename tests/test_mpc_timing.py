@@ -21,8 +21,10 @@ SOLVERS = ["osqp_persistent", "daqp"]
 
 @pytest.fixture(scope="module", params=SOLVERS)
 def loop(request):
-    """A 4 s closed loop of sim-velocity with the solver: (config, log, metrics)."""
-    config = load_scenario("sim-velocity", ["sim.duration_s=4.0", f"controller.solver={request.param}"])
+    """A 4 s closed loop of sim-velocity with the solver and the paper's profile (its QPs ride
+    their bounds, so the active-set and iteration columns are exercised): (config, log, metrics)."""
+    config = load_scenario("sim-velocity", ["sim.duration_s=4.0", f"controller.solver={request.param}",
+                                            "controller.profile=paper"])
     log, metrics, _ = simulate(scenario=config)
     return config, log, metrics
 

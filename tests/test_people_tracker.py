@@ -94,3 +94,42 @@ def test_bad_returns_never_make_a_nan_leg():
         if o.valid:
             assert np.isfinite(o.feet).all() and np.isfinite(o.waist_pose).all()
         assert np.isfinite(o.candidates).all()
+
+
+def test_percentile_linear_is_numpys_percentile_to_the_bit():
+    from systems.people_tracker import percentile_linear
+
+    rng = np.random.default_rng(4)
+    for n in range(1, 30):
+        for _ in range(50):
+            x = rng.uniform(0.0, 0.7, n)
+            for q in (0.0, 10.0, 50.0, 90.0, 100.0):
+                assert percentile_linear(sorted(x.tolist()), q) == np.percentile(x, q)
+
+
+def _walker_candidates(t):
+    from systems.leg_detection import LegCandidates
+
+    legs = walker_legs(t, (1.5, 0.8), (0.0, -0.5))[:, :2]
+    return LegCandidates(legs.copy(), legs * (1.0 + 0.03 / np.hypot(*legs.T))[:, None], np.full(2, 0.1),
+                         np.full(2, 12), np.ones(2))
+
+
+def test_a_walker_is_confirmed_only_once_the_floor_is_seen_where_he_started():
+    """The people tracker alone: the same walker is confirmed when the scans see the floor
+    where his legs stood when he was first seen, never while they still hit something there
+    (the legs of a chair and a table a tracker hops between)."""
+    from systems.people_tracker import PeopleTracker, PeopleTrackerConfig
+
+    def run(seen_free):
+        tracker = PeopleTracker(PeopleTrackerConfig(front_yaw_rad=0.0))
+        confirmed = []
+        for k in range(40):
+            t = k * PERIOD_S
+            out = tracker.update(_walker_candidates(t), np.zeros(2, bool), np.zeros(3), t, seen_free=seen_free)
+            confirmed.append(bool((out.people[:, 3] > 0).any()))
+        return confirmed
+
+    assert any(run(lambda xy: np.ones(len(xy), bool)))
+    assert not any(run(lambda xy: np.zeros(len(xy), bool)))
+    assert any(run(None))  # no scenery to ask: the gait alone

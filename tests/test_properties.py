@@ -26,7 +26,8 @@ TOL = 1e-6
 
 
 def _config(kind, use_jerk):
-    config = load_scenario("sim-velocity" if kind == "velocity" else "sim-acceleration")
+    # the paper's QP: independent_first_command below writes its cost and rows out
+    config = load_scenario("sim-velocity" if kind == "velocity" else "sim-acceleration", ["controller.profile=paper"])
     config.controller.use_jerk = use_jerk
     config.controller.solver = "osqp_persistent"
     return config

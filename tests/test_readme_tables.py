@@ -22,8 +22,8 @@ def test_the_instant_tables_match_the_code(blocks, name):
 
 def test_the_first_simulation_row_matches_a_rerun(blocks):
     first = table_rows(blocks["simulation"])[0]
-    scenario, seed = first.strip("| ").split(" | ")[0].split(", ")
-    assert simulation_row(scenario, int(seed)) == first, "rerun: python -m analysis.readme_tables --write simulation"
+    scenario, profile, seed = first.strip("| ").split(" | ")[0].split(", ")
+    assert simulation_row(scenario, profile, int(seed)) == first, "rerun: python -m analysis.readme_tables --write simulation"
 
 
 def test_the_first_controller_row_matches_a_rerun(blocks):
@@ -65,12 +65,18 @@ def test_the_first_take_mocap_prediction_rows_match_a_rerun(blocks):
         "rerun: python -m analysis.readme_tables --write prediction-mocap"
 
 
-def test_the_first_salsa_row_matches_a_rerun(blocks):
-    from analysis.readme_tables import salsa_table
+def test_the_first_real_take_matches_a_rerun(blocks):
+    """Take 01's prediction row and its first closed loop (sim-velocity, robust) rerun."""
+    from analysis.real_table import closed_loop, loops_markdown, prediction, prediction_markdown
+    from analysis.salsa_corpus import corpus_missing
 
-    _need_salsa()
-    assert table_rows(salsa_table(rows=1)) == table_rows(blocks["salsa"])[:1], \
-        "rerun: python -m analysis.readme_tables --write salsa"
+    if corpus_missing(["01"]):
+        pytest.skip("no CMU salsa takes in ../shared")
+    block = blocks["real"]
+    assert table_rows(prediction_markdown([prediction("01")]))[0] in block, \
+        "rerun: python -m analysis.readme_tables --write real"
+    assert table_rows(loops_markdown([closed_loop("01", "sim-velocity", "robust")]))[0] in block, \
+        "rerun: python -m analysis.readme_tables --write real"
 
 
 def test_the_nominal_robustness_row_matches_a_rerun(blocks):

@@ -3,6 +3,7 @@ data, and what the recorded-trajectory path achieves on the three takes (skipped
 ../shared/data). The estimator settings (`REAL_DATA_OVERRIDES`) were chosen on take 04 only;
 takes 14 and 15 are held out."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -67,25 +68,43 @@ def test_clean_trajectory_repairs_a_root_flip_and_artefact_mask_flags_a_step():
     assert np.array_equal(real_data.artefact_mask(smooth, step_times=info["pelvis_step_times_s"]), ok)
 
 
-def test_contact_rules_on_a_pivoting_foot():
+def test_truth_phases_of_a_trajectory_use_its_toes_unless_asked_for_the_ankle_rule():
+    """motion_from_trajectory: a pivot on the ball of the left foot (ankle up 6 cm, the toe
+    planted) while the right is in the air: single support on the left with the toes (the
+    default rule, "feet"), double support by the ankle rule or without toes."""
+    from analysis.prediction import CONTACT_RULES, motion_from_trajectory
+
     t = np.arange(0, 1, 0.01)
     K = len(t)
-    ankle = np.zeros((K, 3))
-    ankle[:, 2] = 0.05
-    toe = np.zeros((K, 3))
-    toe[:, 0] = 0.15
-    # 0.4-0.6 s: a pivot on the ball: the heel (ankle) rises 6 cm, the toe stays down
     piv = (t >= 0.4) & (t < 0.6)
-    ankle[piv, 2] = 0.11
-    feet = [ankle, ankle.copy()]
-    toes = [toe, toe.copy()]
-    a = real_data.contact_masks(t, feet, rule="ankle")[0]
-    b = real_data.contact_masks(t, feet, toes, rule="ankle_or_toe")[0]
-    h = real_data.contact_masks(t, feet, toes, rule="height")[0]
-    assert not a[piv].any() and a[~piv].all()
-    assert b.all() and h.all()
-    with pytest.raises(ValueError, match="toes"):
-        real_data.contact_masks(t, feet, None, rule="height")
+    lfoot = np.tile([0.0, 0.1, 0.08], (K, 1))
+    lfoot[piv, 2] += 0.06
+    rfoot = np.tile([0.0, -0.1, 0.08], (K, 1))
+    rfoot[(t >= 0.2) & (t < 0.8), 2] += 0.1  # the right foot up
+    ltoe = np.tile([0.15, 0.1, 0.02], (K, 1))
+    rtoe = rfoot + [0.15, 0.0, -0.06]
+    traj = dataclasses.replace(_trajectory(t, np.zeros((K, 2))), lfoot=lfoot, rfoot=rfoot, ltoe=ltoe, rtoe=rtoe)
+    assert CONTACT_RULES[0] == "feet"
+    feet = motion_from_trajectory(traj)
+    ankle = motion_from_trajectory(traj, "ankle")
+    bare = motion_from_trajectory(dataclasses.replace(traj, ltoe=None, rtoe=None))
+    assert not feet.double_support[piv].any() and np.all(feet.support[piv] == 0)
+    assert ankle.double_support[piv].all() and bare.double_support[piv].all()
+    assert np.array_equal(ankle.double_support, bare.double_support)
+    with pytest.raises(ValueError, match="contact rule"):
+        motion_from_trajectory(traj, "height")
+
+
+def test_clean_trajectory_repairs_the_toes_too():
+    t = np.arange(0, 2, 0.01)
+    K = len(t)
+    toe = np.column_stack([0.3 * t, np.zeros(K), np.full(K, 0.02)])
+    bad = toe.copy()
+    bad[100] += [0.0, 0.08, 0.0]
+    traj = dataclasses.replace(_trajectory(t, np.zeros((K, 2))), ltoe=bad, rtoe=toe.copy())
+    clean, counts = real_data.clean_trajectory(traj)
+    assert counts["ltoe"] >= 1 and counts["rtoe"] == 0 and "lheel" not in counts
+    assert np.max(np.abs(clean.ltoe - toe)) < 1e-3 and clean.lheel is None
 
 
 def test_truth_state_prediction_on_a_model_matched_walk():
@@ -104,13 +123,6 @@ def test_truth_state_prediction_on_a_model_matched_walk():
     fit = real_data.fit_lipm_omega2(motion, cop="ankle", cutoff_hz=15.0)
     assert fit["r2"] > 0.9
     assert 0.85 < fit["w2"] / (params.g / params.z_c) < 1.15
-
-
-def test_ext_path_for(tmp_path):
-    (tmp_path / "a_ext.csv").write_text("t\n")
-    assert real_data.ext_path_for(tmp_path / "a_100hz.csv") == tmp_path / "a_ext.csv"
-    assert real_data.ext_path_for(tmp_path / "a.csv") == tmp_path / "a_ext.csv"
-    assert real_data.ext_path_for(tmp_path / "b_100hz.csv") is None
 
 
 # ---------------------------------------------------------------------------------------
@@ -139,11 +151,12 @@ def test_lipm_beats_constant_velocity_at_short_horizons_on_every_take(takes):
         lipm_ang = np.array(r["ang_rmse_deg"])
         cv_ang = np.array(r["baselines"]["const_velocity"]["ang_rmse_deg"])
         assert r["predictor"] == "phase_aware"
-        # position: below CV at every horizon on all takes (measured 8-9 % at 0.1 s, 5-6 % at
-        # 0.2 s, 1-2 % at 0.3 s)
+        # position: below CV at every horizon on all takes (measured with the toes' truth
+        # phases 8-11 % at 0.1 s, 5-8 % at 0.2 s, 1-5 % at 0.3 s; by the ankle rule 7-9 %,
+        # 4-6 %, 1-2 %)
         assert np.all(lipm_pos < cv_pos), k
         assert lipm_pos[0] < 0.95 * cv_pos[0], k
-        # heading: below CV at 0.1-0.2 s (1-3 %); at 0.3 s even (within 0.1 %, +0.03 deg on 04)
+        # heading: below CV at 0.1-0.2 s (1-3 %); at 0.3 s even (within 0.25 %, +0.07 deg on 04)
         assert np.all(lipm_ang[:2] < cv_ang[:2]), k
         assert lipm_ang[2] < 1.005 * cv_ang[2], k
         # the position gain is the model's: CV from the EKF's own state is no better than the
@@ -156,7 +169,28 @@ def test_lipm_beats_constant_velocity_at_short_horizons_on_every_take(takes):
         # supports of salsa last ~0.25 s, (4) keeps diverging from the old stance foot
         paper = np.array(r["variants"]["paper"]["pos_rmse_m"])
         assert paper[2] > 1.1 * cv_pos[2], k
-        assert r["phase_agreement"] > 0.55, k
+        assert r["phase_agreement"] > 0.65, k  # 0.71-0.77 (0.59-0.71 by the ankle rule)
+
+
+@pytest.mark.skipif(not HAVE_CMU, reason="shared CMU data not present")
+def test_the_toes_of_the_ext_files_halve_the_samples_with_no_foot_planted(takes):
+    """Leader and follower of each take, 100 Hz files with their `_ext` toes: no foot planted
+    by the ankle rule in 22-27% (leader) and 40-56% (follower) of the samples, with the toes
+    9-11% and 18-27% (what is left: 30-40 ms weight transfers on toes sliding at 0.4-0.5 m/s,
+    above the 0.35 m/s)."""
+    from diagrams.recorded import ext_path_for, foot_points, with_ext_points
+    from diagrams.trajectory_csv import read_trajectory_csv
+    from systems.recorded_phases import no_foot_planted_share
+
+    for k in real_data.TAKES:
+        ext = str(ext_path_for(real_data.take_path(CMU, k)))
+        opts = takes[k]["trajectory_options"]
+        assert opts["contact_rule"] == "feet" and opts["foot_points"] == {"ltoe": ext, "rtoe": ext}, k
+        for name, most in ((f"salsa_leader_cmu60_{k}_100hz.csv", 0.12), (f"salsa_follower_cmu61_{k}_100hz.csv", 0.3)):
+            traj = with_ext_points(read_trajectory_csv(CMU / name))
+            ankle = no_foot_planted_share(traj.t, traj.lfoot, traj.rfoot)
+            feet = no_foot_planted_share(traj.t, traj.lfoot, traj.rfoot, **foot_points(traj))
+            assert feet < most and feet < 0.55 * ankle, (name, ankle, feet)
 
 
 @pytest.mark.skipif(not HAVE_CMU, reason="shared CMU data not present")
@@ -166,7 +200,7 @@ def test_truth_state_upper_bound_on_every_take(takes):
         for T in ("0.1", "0.2", "0.3"):
             paper, oracle = ub["paper"][T]["all"], ub["oracle"][T]["all"]
             # with a perfect knowledge of the single support's end, (4) from truth states beats
-            # CV (at 0.3 s by 0.1-10 %: take 04 about even)
+            # CV (at 0.3 s by 6-9 %; by the ankle rule 0-10 %, take 04 about even)
             assert oracle["lipm"][0] <= 1.001 * oracle["cv"][0], (k, T)
         assert ub["paper"]["0.1"]["all"]["lipm"][0] < ub["paper"]["0.1"]["all"]["cv"][0], k
         assert ub["paper"]["0.3"]["all"]["lipm"][0] > 1.1 * ub["paper"]["0.3"]["all"]["cv"][0], k

@@ -434,8 +434,11 @@ def _path(seed, duration=30.0):
 
 
 def test_room_scenario_is_experiment_velocity_in_a_room():
+    """experiment-velocity in a room, with the one-model waist filter (`ROOM_FOLLOWER`)."""
+    from analysis.room_table import ROOM_FOLLOWER
+
     room = load_scenario("experiment-velocity-room")
-    plain = load_scenario("experiment-velocity")
+    plain = load_scenario("experiment-velocity", [ROOM_FOLLOWER])
     assert not room.sensor.lrf.room.is_empty() and plain.sensor.lrf.room.is_empty()
     room.sensor.lrf.room = RoomConfig()
     room.name = plain.name

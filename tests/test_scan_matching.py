@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from systems.scan_matching import ScanMatchingConfig, ScanOdometry, match_scans, rigid_fit
+from systems.scan_matching import ScanMatchingConfig, ScanOdometry, match_scans, scan_normals
 from leg_scan_synth import GEOMETRY
 
 
@@ -39,15 +39,34 @@ def _room_points(pose, rng):
     return np.column_stack([np.cos(ang), np.sin(ang)]) * r[ok, None]
 
 
-def test_rigid_fit_recovers_a_rotation_and_translation():
-    rng = np.random.default_rng(0)
-    src = rng.uniform(-3, 3, (50, 2))
-    th = 0.3
-    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
-    dst = src @ R.T + [0.4, -0.2]
-    R_hat, p_hat = rigid_fit(src, dst)
-    np.testing.assert_allclose(R_hat, R, atol=1e-12)
-    np.testing.assert_allclose(p_hat, [0.4, -0.2], atol=1e-12)
+def test_normals_are_perpendicular_to_the_scan_and_missing_across_a_break():
+    x = np.linspace(0.0, 1.0, 11)
+    wall = np.column_stack([x, np.full(11, 2.0)])  # along x, 10 cm apart
+    far = np.array([[3.0, 2.0]])  # 2 m beyond the wall's end: another surface
+    n = scan_normals(np.vstack([wall, far]), 0.13, extra_rows=1)
+    np.testing.assert_allclose(np.abs(n[1:10]), [[0.0, 1.0]] * 9, atol=1e-12)
+    assert np.isnan(n[[0, 10, 11, 12]]).all()  # the ends, the return before the break, the extra row
+
+
+def test_something_that_moved_between_the_scans_does_not_move_the_match():
+    """An 80 cm wide flat thing (someone carrying a board) 20 cm farther away on the second
+    scan: its returns pair with its old ones along the line of sight, 20 cm off their lines;
+    the trimmed match leaves them out, the untrimmed one is pulled by centimetres."""
+    seed = int(np.random.default_rng(2).integers(1 << 30))
+    a, b = np.zeros(3), np.array([0.08, 0.03, -0.04])
+
+    def board(x, pose):
+        pts = np.column_stack([np.full(60, x), np.linspace(-0.4, 0.4, 60)])
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        d = pts - pose[:2]
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+    prev = np.vstack([_room_points(a, _Rng(seed, 0)), board(1.5, a)])
+    cur = np.vstack([_room_points(b, _Rng(seed, 1)), board(1.7, b)])
+    step = match_scans(prev, cur, np.zeros(3), ScanMatchingConfig())
+    assert np.hypot(*(step[:2] - b[:2])) < 0.005 and abs(step[2] - b[2]) < math.radians(0.1)
+    pulled = match_scans(prev, cur, np.zeros(3), ScanMatchingConfig(trim_sigmas=0.0))
+    assert np.hypot(*(pulled[:2] - b[:2])) > 0.01
 
 
 def test_one_match_finds_a_step_of_the_scanner():

@@ -19,6 +19,7 @@ sensor:
   offset_s: 0.0
   lrf:
     waist_filter_accel_std: [1.5, 1.5, 100.0]       # see experiment-velocity.yaml
+    waist_filter_still_speed_std: [0.01, 0.01, 1.0]  # see experiment-velocity.yaml
 estimator:
   pose_filter_noise_std: [0.002, 0.002, 0.8]        # m, m, deg: see experiment-velocity.yaml
   pose_filter_jerk_std: [5.0, 5.0, 500.0]           # m/s^3, m/s^3, deg/s^3: the same

@@ -48,6 +48,9 @@ sensor:
     # perception smooths the fitted pose with a constant-velocity Kalman filter whose white
     # acceleration (1.5 m/s^2, 100 deg/s^2) is the leader's own at this tempo.
     waist_filter_accel_std: [1.5, 1.5, 100.0]
+    # The one constant-velocity model: with experiment-velocity's still model the passer-by's
+    # occlusion costs seed 0 2.54 cm of mean error against 1.83 (docs/CONTROL.md section 7).
+    waist_filter_still_speed_std: [0.0, 0.0, 0.0]
     room:
       walls:
         - {start_m: [-2.0, -2.6], end_m: [-2.0, 3.0], height_m: 3.0}    # west, behind the leader at the start

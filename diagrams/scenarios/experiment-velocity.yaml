@@ -23,6 +23,10 @@ sensor:
     # perception smooths the fitted pose with a constant-velocity Kalman filter whose white
     # acceleration (1.5 m/s^2, 100 deg/s^2) is the leader's own at this tempo.
     waist_filter_accel_std: [1.5, 1.5, 100.0]
+    # A partner who stands sways at about 1 cm/s and 1 deg/s (quiet stance: D. A. Winter,
+    # Gait & Posture 3(4), 1995): a second model (systems/pose_smoother.py) averages the
+    # fit's noise away while he stands (docs/CONTROL.md, real motion).
+    waist_filter_still_speed_std: [0.01, 0.01, 1.0]
 estimator:
   # The pose filter's measurement noise: the perception's (smoothed) waist fit, ~2 mm and
   # ~0.8 deg RMS, not the motion capture's 0.1 mm / 0.03 deg of the default.

@@ -8,6 +8,10 @@ sensor:
   kind: mocap
   period_s: 0.01
 controller:
+  # Not the paper's MPC (Sect. IV-V: `--set controller.profile=paper` runs it, the README's
+  # tables show both): the robust profile, the default of every shipped scenario since the
+  # paper's nearly greedy weights swing on real dancers (docs/CONTROL.md, real motion).
+  profile: robust
   kind: acceleration
   N: 10                                             # Table III
   dt: 0.01                                          # Table III
