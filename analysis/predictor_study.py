@@ -1,4 +1,4 @@
-"""The predictor on real people (issue 26, item 5): causal predictors of the leader's waist
+"""The predictor on real people: causal predictors of the leader's waist
 fitted on the training takes of the CMU salsa corpus and scored on the held-out takes against
 constant velocity, on the samples and horizons of `pbdr predict` (`analysis.prediction`).
 
@@ -776,7 +776,7 @@ def format_tables(study: dict) -> str:
                          + "".join(f"{100 * mean[p]:>11.2f} ({_gain(mean[p], mean['cv']):+5.1f})" for p in names))
             lines.append(f"{'worst':<6}{group:<9}{'':>16}" + "".join(f"{'':>11} ({worst[p]:+5.1f})" for p in names))
     lines.append("")
-    lines.append(f"Goal (issue 26 item 5): {100 * GOAL_GAIN:.0f} % better than CV at "
+    lines.append(f"Goal: {100 * GOAL_GAIN:.0f} % better than CV at "
                  + " and ".join(f"{T:g}" for T in GOAL_HORIZONS) + " s on the held-out takes (mean RMSE; every take):")
     for p in names:
         verdict = []

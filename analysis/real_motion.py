@@ -104,17 +104,19 @@ def last_step_end(traj, position_m: float = 0.005, heading_deg: float = 0.5) -> 
     return float(traj.t[np.flatnonzero(away)[-1]])
 
 
-def stand_run(csv, scenario: str, profile: str, overrides=(), settle_s: float = 1.0, after_s: float = 2.0) -> dict:
-    """The recorded world on a dancer who comes to a stand: when the robot is within 1 cm of
-    the target for good, after his last step, and its largest error from settle_s after it."""
+def stand_run(csv, scenario: str, profile: Optional[str] = None, overrides=(), settle_s: float = 1.0,
+              after_s: float = 2.0) -> dict:
+    """The recorded world on a dancer who comes to a stand (the scenario's own profile, or
+    `profile`): when the robot is within 1 cm of the target for good, after his last step,
+    and its largest error from settle_s after it (the run ends after_s later)."""
     from analysis.runs import simulate
     from diagrams.scenario import load_scenario
     from diagrams.trajectory_csv import read_trajectory_csv
 
     stop = last_step_end(read_trajectory_csv(csv))
     config = load_scenario(scenario, ["leader.kind=recorded", f"leader.trajectory='{csv}'",
-                                      f"sim.duration_s={stop + settle_s + after_s}", f"controller.profile={profile}",
-                                      *overrides])
+                                      f"sim.duration_s={stop + settle_s + after_s}",
+                                      *([f"controller.profile={profile}"] if profile else []), *overrides])
     log, metrics, _ = simulate(scenario=config)
     t = log["t"]
     err = np.hypot(*(log["leader_tracked_frame"][:, :2] - log["robot_pose"][:, :2]).T)
@@ -122,7 +124,8 @@ def stand_run(csv, scenario: str, profile: str, overrides=(), settle_s: float = 
     late = t >= stop + settle_s
     return {"stop_s": stop, "settled_after_s": float(t[above[-1]] - stop) if len(above) else float("-inf"),
             "never": bool(len(above) and above[-1] == len(t) - 1), "late_max_m": float(err[late].max()),
-            "late_rms_m": float(np.sqrt(np.mean(err[late] ** 2))), "bound_violations": metrics["bound_violations"]}
+            "late_rms_m": float(np.sqrt(np.mean(err[late] ** 2))), "bound_violations": metrics["bound_violations"],
+            "mpc_failures": metrics["mpc_failures"]}
 
 
 def stand_markdown(csv) -> str:

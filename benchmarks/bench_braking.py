@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from systems.mpc_qp import CommandBounds, KinematicBounds, braking_acceleration  # noqa: E402
+from systems.command_bounds import CommandBounds, KinematicBounds, braking_acceleration  # noqa: E402
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND  # noqa: E402
 from test_braking_speed import (ref_brake_command, ref_braking_acceleration,  # noqa: E402
                                 ref_project_first_command)

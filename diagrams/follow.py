@@ -11,7 +11,7 @@ which rows of the sink are which signal). The leader's signals are logged from i
 port (all its outputs concatenated, `systems.leader.PORT_SLICES`): one output callback per
 period instead of one per signal.
 
-With the hold (`hold.enabled`, issue 16): a `systems.hold.Hold` joins the leader's waist and
+With the hold (`hold.enabled`): a `systems.hold.Hold` joins the leader's waist and
 the base; the synthetic leader is then a `systems.reactive_leader.ReactiveLeader` driven by
 the hold's wrench (a recorded leader stays kinematic: it cannot react), and the robot's
 `systems.ft_sensor.FtSensor` measures the hold's wrench on it. HOLD_SIGNALS are logged too.

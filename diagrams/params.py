@@ -21,7 +21,7 @@ from systems import hold as hold_block
 from systems.hold import HoldParams, impedance_vectors
 from systems.hold_cost import ForceCost, period_force_cost
 from systems.lrf_scan_sensor import lrf_setup
-from systems.mpc_qp import KinematicBounds
+from systems.command_bounds import KinematicBounds
 from systems.omnibase import ACCELERATION_COMMAND, command_kind_of_controller
 from systems.scan_perception import ScanPerceptionParams
 

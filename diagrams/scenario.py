@@ -445,7 +445,7 @@ def validate(config: ScenarioConfig) -> None:
 
 
 def _validate_force(config: ScenarioConfig) -> None:
-    """controller.force and its settings (issue 16)."""
+    """controller.force and its settings."""
     c = config.controller
     if c.force != "none" and not config.hold.enabled:
         raise ScenarioError(f"controller.force {c.force} needs the hold (hold.enabled: true)")

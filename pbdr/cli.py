@@ -52,32 +52,29 @@ def _version() -> str:
         return "(not installed)"
 
 
-def _positive_seconds(text):
-    """argparse type: a finite positive number of seconds."""
+def _positive(text, what: str) -> float:
+    """A finite positive number, or an argparse error naming `what` it should be."""
     import math
 
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        raise argparse.ArgumentTypeError(f"not a number: {text!r} (expected {what})") from None
     if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
     return value
+
+
+def _positive_seconds(text):
+    """argparse type: a finite positive number of seconds."""
+    return _positive(text, "a positive number of seconds")
 
 
 def _import_rate(text):
     """argparse type of `pbdr import --rate`: a positive rate [Hz], or `native` (None)."""
-    import math
-
     if text.strip().lower() == "native":
         return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a rate in Hz or native, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive rate in Hz or native, got {text!r}")
-    return value
+    return _positive(text, "a positive rate in Hz or native")
 
 
 def _import_origin(text):

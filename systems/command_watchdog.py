@@ -12,7 +12,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from systems.mpc_qp import CommandBounds, KinematicBounds
+from systems.command_bounds import CommandBounds, KinematicBounds
 
 @dataclasses.dataclass
 class WatchdogParams:

@@ -15,7 +15,8 @@ from typing import Tuple
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from systems.mpc_qp import PROFILES, CommandBounds, KinematicBounds
+from systems.command_bounds import CommandBounds, KinematicBounds
+from systems.mpc_qp import PROFILES
 from systems.omnibase import ACCELERATION_COMMAND
 
 # Discrete state of the follower controllers: three groups, the first two read out directly

@@ -42,7 +42,7 @@ confirmation is in metres and seconds, never in scans, so the same settings hold
   faster than `walk_speed_mps`, else the previous heading; at the first sight, facing the
   robot (a partner faces his follower).
 
-The legs and people are rows of columns (`LegRows`, `PersonRows`, in the order of their ids):
+The legs and people are rows of columns (`systems.track_tables`: `LegRows`, `PersonRows`, in the order of their ids):
 each step is a few numpy operations on all of them, not a Python loop over tracks (a moving
 robot in a room tracks 40-80 legs).
 """
@@ -51,13 +51,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, List, Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from systems.leg_detection import LegCandidates
 from systems.lipm import wrap_angle, wrap_angle_float
+from systems.track_tables import LegRows, PersonRows, hypot_rows, percentile_linear
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,109 +128,6 @@ class PeopleOutput:
     partner_legs_seen: np.ndarray
     partner_leg_centroids: np.ndarray
     people_leg_centroids: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
-
-
-class _Rows:
-    """Rows of named columns (numpy arrays along their first axis), kept in the order of their
-    increasing `id`: the tracker's legs or people, one row each. A row is found from its id
-    by bisection; rows are added at the end and dropped by a mask, the order kept."""
-
-    COLUMNS: Tuple[Tuple[str, tuple, type], ...] = ()
-
-    def __init__(self):
-        for name, shape, dtype in self.COLUMNS:
-            setattr(self, name, np.zeros((0,) + shape, dtype))
-
-    def __len__(self) -> int:
-        return int(self.id.size)
-
-    def rows(self, ids) -> np.ndarray:
-        """The rows of `ids` (-1 for an id that is no row, and for -1: ids are never negative)."""
-        ids = np.asarray(ids, dtype=np.int64)
-        if not len(self):
-            return np.full(ids.shape, -1)
-        r = np.minimum(np.searchsorted(self.id, ids), len(self) - 1)
-        return np.where(self.id[r] == ids, r, -1)
-
-    def append(self, **values) -> None:
-        d = self.__dict__
-        for name, shape, dtype in self.COLUMNS:
-            d[name] = np.concatenate([d[name], np.asarray(values[name], dtype).reshape((-1,) + shape)])
-
-    def keep(self, mask: np.ndarray) -> None:
-        d = self.__dict__
-        for name, _, _ in self.COLUMNS:
-            d[name] = d[name][mask]
-
-
-class LegRows(_Rows):
-    """The leg tracks: an alpha-beta filter each on the leg's centre (W).
-
-    id; xy, v (L, 2) position [m] and velocity [m/s]; t_seen, t_start [s]; centroid (L, 2) of
-    its last candidate's returns; person the person it belongs to (-1: nobody); width_m of
-    its last candidate; foreground: running share of its recent scans off the scenery;
-    t_on_scenery: since when it has been on the scenery (inf: it is not)."""
-
-    COLUMNS = (("id", (), np.int64), ("xy", (2,), float), ("v", (2,), float), ("t_seen", (), float),
-               ("t_start", (), float), ("centroid", (2,), float), ("person", (), np.int64),
-               ("width_m", (), float), ("foreground", (), float), ("t_on_scenery", (), float))
-
-
-class PersonRows(_Rows):
-    """The people: pairs (or one, while the other is hidden) of leg tracks.
-
-    id; legs (P, 2) his leg track ids in the order he took them (-1: none; the first is
-    always set); t_start, t_update [s]; xy, v (P, 2) the legs' midpoint [m] and its smoothed
-    velocity [m/s]; pred (P, 2) where he is predicted on this scan; heading [rad]; confirmed;
-    start_xy, travel_set, travel_m: where he was first placed and the farthest his midpoint
-    has been from there; lost_leg_xy (NaN: none), lost_leg_t (-inf: never): where and when his
-    other leg was last seen; start_legs (P, 2, 2) where his legs were when he was made (NaN:
-    none). `gaps` (a list per row, beside the columns): (t, inter-leg distance) of his recent
-    scans with both legs seen."""
-
-    COLUMNS = (("id", (), np.int64), ("legs", (2,), np.int64), ("t_start", (), float),
-               ("xy", (2,), float), ("v", (2,), float), ("pred", (2,), float), ("heading", (), float),
-               ("t_update", (), float), ("confirmed", (), bool), ("start_xy", (2,), float),
-               ("travel_set", (), bool), ("travel_m", (), float), ("lost_leg_xy", (2,), float),
-               ("lost_leg_t", (), float), ("start_legs", (2, 2), float))
-
-    def __init__(self):
-        super().__init__()
-        self.gaps: List[List[Tuple[float, float]]] = []
-
-    def append(self, **values) -> None:
-        n = np.asarray(values["id"]).size
-        super().append(**values)
-        self.gaps.extend([] for _ in range(n))
-
-    def keep(self, mask: np.ndarray) -> None:
-        super().keep(mask)
-        self.gaps = [g for g, k in zip(self.gaps, mask) if k]
-
-    def remove_leg(self, row: int, leg_id: int) -> None:
-        """Take the leg out of his list (the other, if any, moves first)."""
-        a, b = self.legs[row]
-        self.legs[row] = (b, -1) if a == leg_id else ((a, -1) if b == leg_id else (a, b))
-
-
-def percentile_linear(sorted_values: List[float], q: float) -> float:
-    """The q-th percentile of sorted floats by linear interpolation between the closest ranks:
-    numpy's `np.percentile` (its default method) in Python floats, the same arithmetic (for
-    the few values of a gait window a numpy call costs more than the arithmetic)."""
-    n = len(sorted_values)
-    v = (n - 1) * (q / 100.0)
-    if v >= n - 1:
-        return sorted_values[-1]
-    i = math.floor(v)
-    g = v - i
-    a, b = sorted_values[i], sorted_values[i + 1]
-    d = b - a
-    return b - d * (1.0 - g) if g >= 0.5 else a + d * g
-
-
-def _hypot_rows(d: np.ndarray) -> np.ndarray:
-    """Lengths of the vectors along the last axis (..., 2)."""
-    return np.hypot(d[..., 0], d[..., 1])
 
 
 class PeopleTracker:
@@ -355,7 +253,7 @@ class PeopleTracker:
         n_c = len(cands)
         assigned = np.full(n_c, -1)
         if len(L) and n_c:
-            D = _hypot_rows(L.xy[:, None, :] - cands.center[None, :, :])  # (L, C)
+            D = hypot_rows(L.xy[:, None, :] - cands.center[None, :, :])  # (L, C)
             gate = c.leg_gate_m + c.leg_max_speed_mps * (t - L.t_seen)
             ok = D <= gate[:, None]
             # a leg of a person stays near him: within person_radius_m of where he is predicted,
@@ -364,13 +262,13 @@ class PeopleTracker:
             mine = np.flatnonzero(prow >= 0)
             if mine.size:
                 pr = prow[mine]
-                ok[mine] &= _hypot_rows(cands.center[None, :, :] - H.pred[pr][:, None, :]) <= c.person_radius_m
+                ok[mine] &= hypot_rows(cands.center[None, :, :] - H.pred[pr][:, None, :]) <= c.person_radius_m
                 legs = H.legs[pr]
                 other = np.where(legs[:, 1] == L.id[mine], legs[:, 0], legs[:, 1])
                 two = legs[:, 1] >= 0
                 if two.any():
                     oxy = L.xy[L.rows(other[two])]
-                    ok[mine[two]] &= _hypot_rows(cands.center[None, :, :] - oxy[:, None, :]) <= c.pair_max_m
+                    ok[mine[two]] &= hypot_rows(cands.center[None, :, :] - oxy[:, None, :]) <= c.pair_max_m
             cost = np.where(ok, D, 1e6)
             rows, cols = linear_sum_assignment(cost)
             take = cost[rows, cols] < 1e6
@@ -385,7 +283,7 @@ class PeopleTracker:
             if pos.any():
                 rp_, hp = r[pos], h[pos]
                 v = L.v[rp_] + c.leg_velocity_gain * (z[pos] - L.xy[rp_]) / hp[:, None]
-                sp = _hypot_rows(v)
+                sp = hypot_rows(v)
                 fast = sp > c.leg_max_speed_mps
                 if fast.any():
                     v[fast] *= (c.leg_max_speed_mps / sp[fast])[:, None]
@@ -401,7 +299,7 @@ class PeopleTracker:
         # new tracks where a person may be
         kf = np.flatnonzero(assigned < 0)
         if kf.size:
-            kf = kf[_hypot_rows(cands.center[kf] - rp[:2]) <= c.track_range_m]
+            kf = kf[hypot_rows(cands.center[kf] - rp[:2]) <= c.track_range_m]
         if kf.size:
             may = ~scenery[kf]
             if self._standing_start(t):
@@ -483,15 +381,15 @@ class PeopleTracker:
             # (S, F): the distance from each one-legged person's leg to each free track, inf
             # where that track cannot be his other leg
             fxy = L.xy[free]
-            near = _hypot_rows(fxy[None, :, :] - H.pred[single][:, None, :]) <= c.person_radius_m
+            near = hypot_rows(fxy[None, :, :] - H.pred[single][:, None, :]) <= c.person_radius_m
             lost = ~np.isnan(H.lost_leg_xy[single, 0])
             if lost.any():
                 reach = c.leg_gate_m + c.leg_max_speed_mps * np.maximum(t - H.lost_leg_t[single[lost]], 0.0)
                 near[lost] &= ((L.t_start[free][None, :] >= H.lost_leg_t[single[lost]][:, None])
-                               & (_hypot_rows(fxy[None, :, :] - H.lost_leg_xy[single[lost]][:, None, :])
+                               & (hypot_rows(fxy[None, :, :] - H.lost_leg_xy[single[lost]][:, None, :])
                                   <= reach[:, None]))
             keep = L.xy[L.rows(H.legs[single, 0])]
-            D = np.where(near, _hypot_rows(fxy[None, :, :] - keep[:, None, :]), np.inf)
+            D = np.where(near, hypot_rows(fxy[None, :, :] - keep[:, None, :]), np.inf)
             # one person after the other (id order), each taking the nearest track still free
             taken = np.zeros(free.size, bool)
             for s_k, p in enumerate(single.tolist()):
@@ -507,7 +405,7 @@ class PeopleTracker:
         # free tracks pair up, nearest first
         if free.size >= 2:
             P = L.xy[free]
-            D = _hypot_rows(P[:, None, :] - P[None, :, :])
+            D = hypot_rows(P[:, None, :] - P[None, :, :])
             k = np.arange(free.size)
             ia, ib = np.nonzero((D <= c.pair_max_m) & (k[:, None] < k[None, :]))  # pairs close enough
             order = np.argsort(D[ia, ib], kind="stable")
@@ -548,11 +446,11 @@ class PeopleTracker:
             k_seen, k_unseen = (0, 1) if seen[p, 0] >= seen[p, 1] else (1, 0)
             other = L.xy[lr[p, k_seen]]
             fxy = L.xy[free]
-            ok = ((_hypot_rows(fxy - other) <= c.pair_max_m) & (_hypot_rows(fxy - H.pred[p]) <= c.person_radius_m)
+            ok = ((hypot_rows(fxy - other) <= c.pair_max_m) & (hypot_rows(fxy - H.pred[p]) <= c.person_radius_m)
                   & (L.person[free] < 0))
             if not ok.any():
                 continue
-            j = free[int(np.argmin(np.where(ok, _hypot_rows(fxy - other), np.inf)))]
+            j = free[int(np.argmin(np.where(ok, hypot_rows(fxy - other), np.inf)))]
             old = lr[p, k_unseen]
             L.person[old] = -1
             L.person[j] = H.id[p]
@@ -575,15 +473,15 @@ class PeopleTracker:
             g = np.array([1.0 - math.exp(-x / 0.3) for x in hp.tolist()])
             H.v[pos] = H.v[pos] + g[:, None] * ((xy[pos] - H.xy[pos]) / hp[:, None] - H.v[pos])
         H.xy, H.t_update = xy, np.full(len(H), t)
-        sp = _hypot_rows(H.v)
+        sp = hypot_rows(H.v)
         for p in np.flatnonzero(sp > c.walk_speed_mps):
             walk, heading = math.atan2(H.v[p, 1], H.v[p, 0]), float(H.heading[p])
             H.heading[p] = heading + c.heading_gain * wrap_angle_float(walk - heading)
-        gap = _hypot_rows(a - b)
+        gap = hypot_rows(a - b)
         far = two & (gap > c.pair_max_m + c.leg_gate_m)
         for p in np.flatnonzero(far):
             # no one's legs are that far apart: the farther-predicted one leaves him
-            d = _hypot_rows(np.stack([a[p], b[p]]) - H.pred[p])
+            d = hypot_rows(np.stack([a[p], b[p]]) - H.pred[p])
             k = 0 if d[0] >= d[1] else 1
             drop = lr[p, k]
             L.person[drop] = -1
@@ -596,7 +494,7 @@ class PeopleTracker:
         if new.any():
             H.start_xy[new] = xy[new]
             H.travel_set[new] = True
-        H.travel_m = np.maximum(H.travel_m, _hypot_rows(xy - H.start_xy))
+        H.travel_m = np.maximum(H.travel_m, hypot_rows(xy - H.start_xy))
         since = t - c.gait_window_s
         H.gaps = [[g for g in gaps if g[0] >= since] for gaps in H.gaps]
         # (a person who has just dropped a far leg is judged with both, as they were)
@@ -617,7 +515,7 @@ class PeopleTracker:
         ok = L.t_start[leg_rows].min(axis=1) <= t - c.confirm_s
         if self._robot_xy is not None:
             # farther, his legs' shapes cannot be told apart
-            ok &= ~(_hypot_rows(H.xy[p] - self._robot_xy) > c.confirm_range_m)
+            ok &= ~(hypot_rows(H.xy[p] - self._robot_xy) > c.confirm_range_m)
         walking = (L.foreground[leg_rows] >= c.foreground_share).all(axis=1) & ~(H.travel_m[p] < c.confirm_travel_m)
         for k in np.flatnonzero(ok).tolist():
             if standing_ok is not None and bool(np.asarray(standing_ok(H.xy[p[k]][None, :]))[0]):
@@ -714,7 +612,7 @@ class PeopleTracker:
             # and the candidates no track took that lie within his reach (a leg cut in two
             # segments, or the one of his legs whose track is coasting)
             free = np.flatnonzero(assigned < 0)
-            near = free[_hypot_rows(cands.center[free] - pxy) <= self.config.person_radius_m]
+            near = free[hypot_rows(cands.center[free] - pxy) <= self.config.person_radius_m]
             cents = np.vstack([np.array(cents, dtype=float).reshape(-1, 2), cands.centroid[near]])
         # every person's legs seen now: the candidates taken by tracks that belong to someone
         taken = np.flatnonzero(assigned >= 0)

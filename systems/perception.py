@@ -59,16 +59,17 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 
-from systems.leg_detection import LegCandidates, LegDetectionConfig, detect_leg_candidates
+from systems.leg_detection import LegDetectionConfig
 from systems.leg_fit import detect_legs, fit_circle_radius_prior, fit_leg
+from systems.leg_only_perception import LegOnlyPerception
 from systems.lipm import wrap_angle_float
-from systems.lrf_scan import LeaderBody, LrfMountConfig, compose_pose, unit_directions
-from systems.people_tracker import PeopleTracker, PeopleTrackerConfig
+from systems.lrf_scan import LeaderBody, LrfMountConfig
+from systems.people_tracker import PeopleTrackerConfig
 from systems.pose_smoother import PoseSmoother, PoseSmootherSettings
-from systems.scan_background import BackgroundConfig, ScanBackground
-from systems.scan_geometry import ScanGeometry, checked_ranges, valid_returns
-from systems.scan_matching import ScanMatchingConfig, ScanOdometry
-from systems.scan_points import drop_isolated_returns, inverse_pose, scans_to_world, transform_points
+from systems.scan_background import BackgroundConfig
+from systems.scan_geometry import ScanGeometry
+from systems.scan_matching import ScanMatchingConfig
+from systems.scan_points import drop_isolated_returns, scans_to_world
 from systems.waist_fit import fit_ellipse_prior, initial_waist_guess, resolve_heading, sampson_distances
 
 LEFT, RIGHT = 0, 1
@@ -297,17 +298,9 @@ class LrfPerception:
         self._radius = np.full(2, self.config.body.leg_radius_m)  # learned per leg
         self._t: Optional[float] = None
         cfg = self.config
-        people = cfg.people
-        if people is None:
-            yaws = [m[2] for m in cfg.mounts.leg_mounts] or [np.pi]
-            front = float(np.arctan2(np.mean(np.sin(yaws)), np.mean(np.cos(yaws))))
-            people = PeopleTrackerConfig(front_yaw_rad=front)
         # leg-only mode's tracker and scenery grid (not made otherwise: the grid is ~1.4 MB,
-        # and the simulated follower's block copies its tracker every scan)
-        self._people = PeopleTracker(people) if self.leg_only else None
-        self._background = ScanBackground(cfg.background) if self.leg_only else None
-        self._odometry = ScanOdometry(cfg.scan_matching) if (self.leg_only and cfg.scan_odometry) else None
-        self._partner_heading: Optional[float] = None
+        # and the simulated follower's block copies its perception every scan)
+        self._leg_only = LegOnlyPerception(cfg) if self.leg_only else None
 
     # -- waist ---------------------------------------------------------------------------
     def _update_waist(self, pts: np.ndarray, org: np.ndarray, robot_pose: np.ndarray):
@@ -542,10 +535,9 @@ class LrfPerception:
         h = dt if (t is None or self._wf_t is None) else t - self._wf_t
         if self._smoother is not None:
             self._wf_t = t
-            if self._wf_x is None or h <= 0 or h > cfg.waist_filter_reset_s:
-                self._wf_x = z.copy()  # started
+            if h > cfg.waist_filter_reset_s:
                 return self._smoother.start(z)
-            return self._smoother.update(z, h)
+            return self._smoother.update(z, h)  # (it starts itself at the first fit)
         r = np.asarray(cfg.waist_filter_meas_std, dtype=float) ** 2
         if self._wf_x is None or h <= 0 or h > cfg.waist_filter_reset_s:
             self._wf_x = np.column_stack([z, np.zeros(3)])
@@ -672,60 +664,10 @@ class LrfPerception:
 
     # -- leg-only mode -------------------------------------------------------------------
     def _update_leg_only(self, scans, rp: np.ndarray, geometry, dt: float) -> PerceptionOutput:
-        """The partner from the leg scanners alone: candidates by shape per scanner (in scan
-        order, then in W), the scenery of the recent scans in W, the people tracker."""
-        cfg = self.config
-        t = self._t if self._t is not None else 0.0
-        cents, centers, widths, ns, scores = [], [], [], [], []
-        local = []
-        for name, (kind, m) in cfg.mounts.named_mounts().items():
-            if kind != "legs" or name not in scans:
-                continue
-            g = geometry.get(name) or ScanGeometry.of_scanner(cfg.mounts.scanner)
-            r = checked_ranges(scans[name], g, name)
-            valid = valid_returns(r, g)
-            idx = np.flatnonzero(valid)
-            dirs = g.unit_directions() if name in geometry else unit_directions(cfg.mounts.scanner)
-            local.append((name, m, g, r, valid, idx, dirs[idx] * r[idx, None]))
-        if self._odometry is not None and local:
-            name, m, _, _, _, _, P = local[0]
-            # the first scanner's motion, moved to the robot frame
-            pose_s = self._odometry.update(P)
-            rp = compose_pose(compose_pose(rp, m), compose_pose(pose_s, inverse_pose(m)))
-        kept = []
-        for name, m, g, r, valid, idx, P in local:
-            c = detect_leg_candidates(P, idx, r[idx], g.angle_increment_rad, cfg.legs)
-            pose_w = compose_pose(rp, m)
-            kept.append((pose_w, g, r, valid, idx, P))
-            if len(c):
-                cents.append(transform_points(c.centroid, pose_w))
-                centers.append(transform_points(c.center, pose_w))
-                widths.append(c.width_m)
-                ns.append(c.n)
-                scores.append(c.score)
-        if cents:
-            cands = LegCandidates(np.vstack(cents), np.vstack(centers), np.concatenate(widths),
-                                  np.concatenate(ns), np.concatenate(scores))
-        else:
-            cands = LegCandidates.empty()
-        scenery = self._background.is_scenery(cands.centroid)
-        out = self._people.update(cands, scenery, rp, t, seen_free=self._background.seen_free)
-        # the scan goes into the background without the returns of the people tracked (a
-        # partner who stands still stays a person)
-        legs = self._people.tracked_legs()
-        for pose_w, g, r, valid, idx, P in kept:
-            unseen = np.zeros(g.n_beams, bool)
-            if len(legs) and len(P):
-                pts = transform_points(P, pose_w)
-                d2 = ((pts[:, None, :] - legs[None, :, :]) ** 2).sum(-1).min(1)
-                unseen[idx[d2 <= cfg.person_clearance_m ** 2]] = True
-            self._background.add(t, pose_w, r, g, valid, unseen)
+        """The partner from the leg scanners alone (`systems.leg_only_perception`)."""
+        step = self._leg_only.update(scans, rp, geometry, self._t if self._t is not None else 0.0)
+        out, cands, scenery, rp, pose = step.people, step.candidates, step.scenery, step.robot_pose, step.partner_pose
         partner = out.partner_id >= 0
-        pose = out.partner_pose.copy()
-        if partner:
-            if self._partner_heading is not None:
-                pose[2] = self._partner_heading + wrap_angle_float(pose[2] - self._partner_heading)
-            self._partner_heading = float(pose[2])
         feet_valid = np.isfinite(out.partner_legs).all(axis=1)
         return PerceptionOutput(
             waist_pose=pose,
@@ -753,4 +695,4 @@ class LrfPerception:
     @property
     def partner_counts(self) -> Tuple[int, int]:
         """(times the partner was lost, times he was found again) in leg-only mode."""
-        return self._people.lost_count, self._people.reacquired_count
+        return self._leg_only.partner_counts

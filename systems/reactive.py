@@ -6,7 +6,7 @@ import numpy as np
 
 from systems.follower_base import NO_ACTIVE_SET, ControllerParams, FollowerBase
 from systems.lipm import wrap_angle
-from systems.mpc_qp import CommandBounds
+from systems.command_bounds import CommandBounds
 from systems.omnibase import VELOCITY_COMMAND
 
 

@@ -1,4 +1,4 @@
-"""The stop without overshoot (systems.mpc_qp.braking_acceleration), checked by rolling it
+"""The stop without overshoot (systems.command_bounds.braking_acceleration), checked by rolling it
 out: every step within the acceleration and jerk bounds, at rest in about the time the
 continuous jerk-limited profile needs, and the velocity never crossing zero."""
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from systems.mpc_qp import braking_acceleration
+from systems.command_bounds import braking_acceleration
 
 DT = 0.01
 A_MAX = np.array([3.0, 3.0, 2 * math.pi])  # Table IV

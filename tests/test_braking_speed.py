@@ -18,8 +18,7 @@ import zlib
 import numpy as np
 import pytest
 
-from systems.mpc_qp import (EMPTY_TOLERANCE, CommandBounds, KinematicBounds, _stopping_velocity,
-                            braking_acceleration)
+from systems.command_bounds import (EMPTY_TOLERANCE, CommandBounds, KinematicBounds, _stopping_velocity, braking_acceleration)
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND
 
 TABLE_IV = KinematicBounds(np.array([1.5, 1.5, math.pi]), np.array([3.0, 3.0, 2 * math.pi]),

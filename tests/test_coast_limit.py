@@ -67,7 +67,7 @@ def test_robust_rests_during_a_long_loss_and_recovers(scenario):
     """A 2 s dropout (the leader lost for 4 x the limit), robust profile: no MPC failure (no
     runaway estimate), 0 bound violations, finite; the robot at rest (below 1 cm/s, 1 deg/s)
     before the samples return; after they return the estimate is back within 0.2 s and the
-    robot within the fault matrix's envelope within 2.5 s (issue 14's time from 1 m off: the
+    robot within the fault matrix's envelope within 2.5 s (the robust profile's time from 1 m off, docs/CONTROL.md: the
     leader walked on meanwhile)."""
     from analysis.fault_matrix import configure, evaluate, run_log
 

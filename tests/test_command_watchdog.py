@@ -10,7 +10,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
 from systems.command_watchdog import CommandWatchdog, WatchdogParams
-from systems.mpc_qp import KinematicBounds
+from systems.command_bounds import KinematicBounds
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND, Omnibase
 
 DT = 0.01

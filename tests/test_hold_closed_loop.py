@@ -1,4 +1,4 @@
-"""Closed loops in hold (issue 16): the paper's follower (profile paper, as docs/HOLD.md
+"""Closed loops in hold: the paper's follower (profile paper, as docs/HOLD.md
 measured it) against the force-aware one on the same leader and seed; a hold without stiffness leaves the leader on his plan; a short run
 of each shipped hold scenario writes the hold's figure and metrics."""
 

@@ -1,4 +1,4 @@
-"""The force-aware followers (issue 16): the hold's predicted wrench in the MPC cost
+"""The force-aware followers: the hold's predicted wrench in the MPC cost
 (systems/hold_cost.py) against an explicit rollout, the QP's minimizer against a brute-force
 least-squares solve, the admittance shift, and the hold metrics."""
 
@@ -11,7 +11,8 @@ from diagrams.follower import follower_inputs
 from diagrams.scenario import ScenarioError
 from systems.admittance import shifted_targets
 from systems.hold_cost import ForceCost, delay_matrix
-from systems.mpc_qp import KinematicBounds, MpcQp
+from systems.command_bounds import KinematicBounds
+from systems.mpc_qp import MpcQp
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND
 
 N, DT = 6, 0.01

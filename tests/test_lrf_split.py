@@ -1,4 +1,4 @@
-"""The laser scans' perception moved from the world into the follower (issue 13) without
+"""The laser scans' perception moved from the world into the follower without
 changing a single number: short experiment-* runs compared with logs of the unsplit code.
 
 tests/data/lrf_split_reference.npz was recorded on commit 6e553f4 (the world's LrfScanSensor

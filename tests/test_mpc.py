@@ -22,7 +22,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from diagrams.scenario import ScenarioConfig
 from systems.lipm import wrap_angle
 from systems.mpc import FollowerMpc, add_controller
-from systems.mpc_qp import KinematicBounds, MpcQp, default_weights
+from systems.command_bounds import KinematicBounds
+from systems.mpc_qp import MpcQp, default_weights
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND, add_omnibase
 from systems.reactive import ReactiveFollower
 from diagrams import params

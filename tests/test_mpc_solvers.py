@@ -27,7 +27,8 @@ from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from analysis.runs import simulate
 from systems.mpc import BOUND_BACKOFF, FollowerMpc
-from systems.mpc_qp import AffineUpdate, KinematicBounds, MpcQp, unwrap_headings
+from systems.command_bounds import KinematicBounds
+from systems.mpc_qp import AffineUpdate, MpcQp, unwrap_headings
 from systems.qp_backends import UnconstrainedCheck
 
 AGREE_RTOL = {"velocity": (1e-5, 1e-5), "acceleration": (5e-3, 1e-3)}  # (every step, 99%)

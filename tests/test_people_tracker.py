@@ -97,7 +97,7 @@ def test_bad_returns_never_make_a_nan_leg():
 
 
 def test_percentile_linear_is_numpys_percentile_to_the_bit():
-    from systems.people_tracker import percentile_linear
+    from systems.track_tables import percentile_linear
 
     rng = np.random.default_rng(4)
     for n in range(1, 30):

@@ -1,4 +1,4 @@
-"""The default followers settle on a recorded dancer who comes to a stand (issue 26).
+"""The default followers settle on a recorded dancer who comes to a stand.
 
 tests/data/recorded/salsa_leader_cmu60_04_stand.csv (made by make_stand_take.py beside it: a
 real CMU salsa excerpt, take 04, 120 Hz, between a stand and a last step into a stand) goes
@@ -14,26 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.real_motion import last_step_end
-from analysis.runs import simulate
-from diagrams.scenario import load_scenario
+from analysis.real_motion import last_step_end, stand_run
 from diagrams.trajectory_csv import read_trajectory_csv
 
 TAKE = Path(__file__).parent / "data" / "recorded" / "salsa_leader_cmu60_04_stand.csv"
 SETTLE_S = 1.0
 TOLERANCE_M = 0.01
 STAND_AFTER_S = 2.0  # checked this long after the settling time
-
-
-def _error_after_stand(scenario: str, *overrides):
-    traj = read_trajectory_csv(TAKE)
-    stop = last_step_end(traj)
-    config = load_scenario(scenario, ["leader.kind=recorded", f"leader.trajectory={TAKE}",
-                                      f"sim.duration_s={stop + SETTLE_S + STAND_AFTER_S}", *overrides])
-    log, metrics, _ = simulate(scenario=config)
-    t = log["t"]
-    err = np.hypot(*(log["leader_tracked_frame"][:, :2] - log["robot_pose"][:, :2]).T)
-    return stop, t, err, metrics
 
 
 def test_the_take_ends_in_a_stand():
@@ -47,11 +34,9 @@ def test_the_take_ends_in_a_stand():
 
 @pytest.mark.parametrize("scenario", ["sim-velocity", "experiment-velocity"])
 def test_the_default_follower_settles_within_a_second_of_the_last_step(scenario):
-    stop, t, err, metrics = _error_after_stand(scenario)
-    after = t >= stop + SETTLE_S
-    assert after.sum() > 10
-    assert err[after].max() < TOLERANCE_M, (scenario, err[after].max())
-    assert metrics["bound_violations"] == 0 and metrics["mpc_failures"] == 0
+    r = stand_run(TAKE, scenario, settle_s=SETTLE_S, after_s=STAND_AFTER_S)
+    assert r["late_max_m"] < TOLERANCE_M, (scenario, r)
+    assert r["bound_violations"] == 0 and r["mpc_failures"] == 0
 
 
 @pytest.mark.parametrize("scenario", ["sim-acceleration", "sim-hold", "sim-hold-acceleration",
@@ -61,11 +46,11 @@ def test_every_other_shipped_scenario_settles_too(scenario):
     last step (experiment-acceleration's servo lag and 28 ms period take it to ~1.1 s).
     experiment-velocity-room keeps the one-model waist filter and is still 1-5 cm off 3 s
     after the last step (docs/CONTROL.md section 7)."""
-    stop, t, err, metrics = _error_after_stand(scenario)
-    assert err[t >= stop + 1.5].max() < TOLERANCE_M, (scenario, err[t >= stop + 1.5].max())
-    assert metrics["bound_violations"] == 0 and metrics["mpc_failures"] == 0
+    r = stand_run(TAKE, scenario, settle_s=1.5, after_s=STAND_AFTER_S)
+    assert r["late_max_m"] < TOLERANCE_M, (scenario, r)
+    assert r["bound_violations"] == 0 and r["mpc_failures"] == 0
 
 
 def test_the_papers_profile_still_swings_there():
-    stop, t, err, _ = _error_after_stand("sim-velocity", "controller.profile=paper")
-    assert err[t >= stop + SETTLE_S].max() > 5 * TOLERANCE_M
+    r = stand_run(TAKE, "sim-velocity", "paper", settle_s=SETTLE_S, after_s=STAND_AFTER_S)
+    assert r["late_max_m"] > 5 * TOLERANCE_M

@@ -11,8 +11,8 @@ import scipy.linalg
 from diagrams import params
 from diagrams.scenario import ScenarioConfig
 from systems.mpc import FollowerMpc
-from systems.mpc_qp import (KinematicBounds, MpcQp, max_bandwidth_period_product, riccati_terminal_cost,
-                            robust_bandwidth, robust_input_weight, tracking_error_model)
+from systems.command_bounds import KinematicBounds
+from systems.mpc_qp import (MpcQp, max_bandwidth_period_product, riccati_terminal_cost, robust_bandwidth, robust_input_weight, tracking_error_model)
 from systems.omnibase import ACCELERATION_COMMAND, VELOCITY_COMMAND
 
 DT, N = 0.01, 10
@@ -227,7 +227,7 @@ def test_robust_mpc_recovers_from_far_without_overshoot(kind, offset_m):
         assert p[0] <= offset_m + 2e-3
         errors.append(abs(offset_m - p[0]))
     errors = np.array(errors)
-    settle = 1.5 if offset_m < 0.5 else 2.5  # issue 14's criteria
+    settle = 1.5 if offset_m < 0.5 else 2.5  # the robust profile's recovery criteria (docs/CONTROL.md)
     assert np.all(errors[int(settle / DT):] < 0.01)
 
 
